@@ -1,0 +1,41 @@
+cmake_minimum_required(VERSION 3.25)
+project(hbeam-cell VERSION 0.1.0 LANGUAGES CXX)
+
+# Release by default: the trainer and the benchmarks are meaningless in Debug.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(HBEAM_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
+option(HBEAM_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(HBEAM_BUILD_BENCHMARKS "Build the benchmark programs" ON)
+option(HBEAM_BUILD_FUZZERS "Build the libFuzzer harnesses (needs clang)" OFF)
+set(HBEAM_SANITIZE "" CACHE STRING "Sanitizers to build with: empty, address;undefined, or thread")
+
+include(cmake/HbeamOptions.cmake)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.11 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Threads REQUIRED)
+
+# Dependencies run one way: protocol and sim stand alone, policy uses sim, station uses protocol,
+# daemon uses all, clients use public headers only (docs/architecture.md).
+foreach(module IN ITEMS protocol sim policy station daemon clients)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    add_subdirectory(${module})
+  endif()
+endforeach()
+
+if(HBEAM_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,30 @@
+# One interface target carries the project's warnings and sanitizers; every module links it
+# privately, so the flags never leak to consumers of an installed library.
+add_library(hbeam_options INTERFACE)
+add_library(hbeam::options ALIAS hbeam_options)
+
+target_compile_options(hbeam_options INTERFACE
+  -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wsign-conversion
+  -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual -Wnull-dereference
+  -Wdouble-promotion -Wimplicit-fallthrough)
+if(HBEAM_WERROR)
+  target_compile_options(hbeam_options INTERFACE -Werror)
+endif()
+
+if(HBEAM_SANITIZE)
+  string(REPLACE ";" "," hbeam_sanitizers "${HBEAM_SANITIZE}")
+  target_compile_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers} -fno-omit-frame-pointer
+                                                 -fno-sanitize-recover=all)
+  target_link_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers})
+endif()
+
+# A module library: sources under src/, public headers under include/hbeam/<module>/.
+function(hbeam_add_module name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
+  add_library(hbeam_${name} STATIC ${ARG_SOURCES})
+  add_library(hbeam::${name} ALIAS hbeam_${name})
+  target_include_directories(hbeam_${name} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:include>)
+  target_link_libraries(hbeam_${name} PUBLIC ${ARG_PUBLIC_DEPS} PRIVATE hbeam::options ${ARG_PRIVATE_DEPS})
+endfunction()
