@@ -1,0 +1,43 @@
+#pragma once
+/// @file The interface every scheduler implements, learned or not.
+
+#include <string>
+
+#include "hbeam/sim/cell_params.hpp"
+#include "hbeam/sim/cell_state.hpp"
+#include "hbeam/sim/environment.hpp"
+#include "hbeam/sim/job.hpp"
+
+namespace hbeam::sim {
+
+/// A scheduler: decides the five bases' actions each step from the cell's state.
+class Controller {
+ public:
+  virtual ~Controller() = default;
+  /// Short name for tables and logs.
+  [[nodiscard]] virtual std::string name() const = 0;
+  /// Called once before a job's first step (and after a restart from a saved state).
+  virtual void reset(const CellParams& params, const Job& job, const CellState& state) = 0;
+  /// The actions for the next step. Must not throw: on trouble it returns safe actions (zeros).
+  virtual void decide(const CellParams& params, const Job& job, const CellState& state,
+                      Actions& actions) noexcept = 0;
+};
+
+/// Runs one job to its end with a controller and returns the outcome.
+[[nodiscard]] EpisodeResult run_episode(Environment& env, Controller& controller, const Job& job);
+
+}  // namespace hbeam::sim
+
+namespace hbeam::sim {
+
+/// The action that moves agent from y towards target as far as one step allows.
+[[nodiscard]] double action_towards(const CellParams& params, std::size_t agent, double y, double target) noexcept;
+
+/// Adjusts welder actions so that no track's separation falls under d_safe after the step. On each
+/// side the welder named in priority[side] keeps its motion where it can; its mate gives way. Agents
+/// that are not free are taken as standing still. Returns false if a side could not be made safe
+/// (only possible when it is unsafe already).
+bool keep_track_separation(const CellParams& params, const CellState& state, Actions& actions,
+                           const std::array<std::size_t, 2>& priority) noexcept;
+
+}  // namespace hbeam::sim
