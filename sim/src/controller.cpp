@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include "hbeam/sim/cell_rules.hpp"
 
@@ -24,10 +25,44 @@ double action_towards(const CellParams& params, std::size_t agent, double y, dou
   return std::clamp((target - y) / step_length(params, agent), -1.0, 1.0);
 }
 
-bool keep_track_separation(const CellParams& params, const CellState& state, Actions& actions,
+namespace {
+
+// Where G may be when this step's cooperation check runs, if one can start this step at all.
+std::optional<double> gripper_at_check(const CellParams& params, const CellState& state, const Actions& actions) noexcept {
+  if (state.gripper_phase == GripperPhase::kCarrying) {
+    const TrackRange r = track_range(params, kGripper);
+    const double a = std::isfinite(actions[kGripper]) ? std::clamp(actions[kGripper], -1.0, 1.0) : 0.0;
+    return std::clamp(state.y[kGripper] + a * step_length(params, kGripper), r.min, r.max);
+  }
+  if (state.gripper_phase == GripperPhase::kGripping && state.phase_steps + 1 >= params.grip_steps) {
+    return state.y[kGripper];
+  }
+  return std::nullopt;
+}
+
+// The position a welder may end the step at once the arrival snap is counted: y itself, or the y of
+// a pending plate that it and G will both have arrived at, whichever lies further in direction dir.
+double snap_reach(const CellParams& params, const Job& job, const CellState& state, std::optional<double> gripper,
+                  std::size_t welder, double y, double dir) noexcept {
+  double reach = y;
+  if (!gripper) return reach;
+  for (std::size_t i = 0; i < job.size(); ++i) {
+    if (state.plates[i] != PlateStatus::kPending || !welder_can_serve(params, welder, job[i])) continue;
+    if (!has_arrived(params, *gripper, job[i].y)) continue;
+    if (has_arrived(params, y, job[i].y) && dir * (job[i].y - reach) > 0.0) reach = job[i].y;
+  }
+  return reach;
+}
+
+}  // namespace
+
+bool keep_track_separation(const CellParams& params, const Job& job, const CellState& state, Actions& actions,
                            const std::array<std::size_t, 2>& priority) noexcept {
   const double step = step_length(params, kW1);
-  const double d = params.safe_separation;
+  // Rounding of y + a * step must not turn an exact d_safe into a collision (which has kTolerance).
+  const double d = params.safe_separation - kTolerance / 2;
+  const double slack = params.arrival_tolerance + 0.01;  // Clears a plate's arrival window.
+  const std::optional<double> gripper = gripper_at_check(params, state, actions);
   bool safe = true;
   for (int side = 0; side < 2; ++side) {
     const std::size_t low = low_welder(side);
@@ -38,24 +73,43 @@ bool keep_track_separation(const CellParams& params, const CellState& state, Act
     const bool o_free = state.welder(o) == WelderPhase::kFree;
     const TrackRange p_range = track_range(params, p);
     const TrackRange o_range = track_range(params, o);
+    auto reachable = [&](std::size_t a, bool free, const TrackRange& r, double y) {
+      return free ? r.contains(y) && std::abs(y - state.y[a]) <= step + kTolerance : y == state.y[a];
+    };
     auto next = [&](std::size_t a, bool free, const TrackRange& r) {
       return free ? std::clamp(state.y[a] + std::clamp(actions[a], -1.0, 1.0) * step, r.min, r.max) : state.y[a];
     };
+    // Separation after the step, snaps included: p's reach towards o, o's reach towards p.
+    auto separation = [&](double yp, double yo) {
+      return dir * (snap_reach(params, job, state, gripper, o, yo, -dir) - snap_reach(params, job, state, gripper, p, yp, dir));
+    };
     double yp = next(p, p_free, p_range);
     double yo = next(o, o_free, o_range);
-    if (dir * (yo - yp) >= d) continue;
-    // The mate gives way if it can.
-    const double wanted = yp + dir * d;
-    if (o_free && std::abs(wanted - state.y[o]) <= step && o_range.contains(wanted)) {
-      yo = wanted;
-    } else {
+    if (separation(yp, yo) >= d) continue;
+    // The mate gives way if it can; else it backs off as far as it can and p holds back.
+    const double reach_p = snap_reach(params, job, state, gripper, p, yp, dir);
+    bool fixed = false;
+    for (double candidate : {reach_p + dir * params.safe_separation, reach_p + dir * (params.safe_separation + slack)}) {
+      if (reachable(o, o_free, o_range, candidate) && separation(yp, candidate) >= d) {
+        yo = candidate;
+        fixed = true;
+        break;
+      }
+    }
+    if (!fixed) {
       yo = o_free ? std::clamp(state.y[o] + dir * step, o_range.min, o_range.max) : state.y[o];
-      if (p_free) yp = std::clamp(yo - dir * d, std::max(p_range.min, state.y[p] - step),
-                                  std::min(p_range.max, state.y[p] + step));
+      const double reach_o = snap_reach(params, job, state, gripper, o, yo, -dir);
+      for (double candidate : {reach_o - dir * params.safe_separation, reach_o - dir * (params.safe_separation + slack), state.y[p]}) {
+        if (reachable(p, p_free, p_range, candidate) && separation(candidate, yo) >= d) {
+          yp = candidate;
+          fixed = true;
+          break;
+        }
+      }
     }
     if (p_free) actions[p] = (yp - state.y[p]) / step;
     if (o_free) actions[o] = (yo - state.y[o]) / step;
-    if (dir * (yo - yp) < d - kTolerance) safe = false;
+    if (!fixed) safe = false;
   }
   return safe;
 }

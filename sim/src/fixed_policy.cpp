@@ -38,6 +38,7 @@ void FixedPolicy::decide(const CellParams& params, const Job& job, const CellSta
   const Plate& plate = job[static_cast<std::size_t>(target_plate_)];
   actions[kGripper] = action_towards(params, kGripper, g, plate.y);
 
+  std::array<std::size_t, 2> priority{kW1, kW3};
   // Only once G is there does it call the nearest free welder that can serve the plate.
   if (called_welder_ < 0 && has_arrived(params, g, plate.y)) {
     const std::size_t low = low_welder(plate.side);
@@ -51,18 +52,19 @@ void FixedPolicy::decide(const CellParams& params, const Job& job, const CellSta
       }
     }
   }
-  if (called_welder_ < 0) return;
-
-  const auto w = static_cast<std::size_t>(called_welder_);
-  const std::size_t mate = track_mate(w);
-  actions[w] = action_towards(params, w, state.y[w], plate.y);
-  // The mate yields to d_safe from the plate when it is in the way.
-  const double yield_to = is_high_welder(mate) ? plate.y + params.safe_separation : plate.y - params.safe_separation;
-  const bool in_way = is_high_welder(mate) ? state.y[mate] < yield_to : state.y[mate] > yield_to;
-  if (in_way) actions[mate] = action_towards(params, mate, state.y[mate], yield_to);
-  std::array<std::size_t, 2> priority{kW1, kW3};
-  priority[static_cast<std::size_t>(plate.side)] = w;
-  (void)keep_track_separation(params, state, actions, priority);
+  if (called_welder_ >= 0) {
+    const auto w = static_cast<std::size_t>(called_welder_);
+    const std::size_t mate = track_mate(w);
+    actions[w] = action_towards(params, w, state.y[w], plate.y);
+    // The mate yields to d_safe from the plate when it is in the way.
+    const double yield_to =
+        is_high_welder(mate) ? plate.y + params.safe_separation : plate.y - params.safe_separation;
+    const bool in_way = is_high_welder(mate) ? state.y[mate] < yield_to : state.y[mate] > yield_to;
+    if (in_way) actions[mate] = action_towards(params, mate, state.y[mate], yield_to);
+    priority[static_cast<std::size_t>(plate.side)] = w;
+  }
+  // Also when no welder is called: G's arrival may snap an idle welder towards its mate.
+  (void)keep_track_separation(params, job, state, actions, priority);
 }
 
 }  // namespace hbeam::sim

@@ -145,7 +145,7 @@ void PlanExecutor::decide(const CellParams& params, const Job& job, const CellSt
   for (std::size_t w = kW1; w <= kW4; ++w) {
     if (state.welder(w) == WelderPhase::kFree) actions[w] = action_towards(params, w, state.y[w], target[w]);
   }
-  (void)keep_track_separation(params, state, actions, priority);
+  (void)keep_track_separation(params, job, state, actions, priority);
 }
 
 namespace {

@@ -33,11 +33,11 @@ namespace hbeam::sim {
 /// The action that moves agent from y towards target as far as one step allows.
 [[nodiscard]] double action_towards(const CellParams& params, std::size_t agent, double y, double target) noexcept;
 
-/// Adjusts welder actions so that no track's separation falls under d_safe after the step. On each
-/// side the welder named in priority[side] keeps its motion where it can; its mate gives way. Agents
-/// that are not free are taken as standing still. Returns false if a side could not be made safe
-/// (only possible when it is unsafe already).
-bool keep_track_separation(const CellParams& params, const CellState& state, Actions& actions,
+/// Adjusts welder actions so that no track's separation falls under d_safe after the step, counting
+/// the snap to a pending plate a welder may make on arrival. On each side the welder named in
+/// priority[side] keeps its motion where it can; its mate gives way. Returns false if a side could not
+/// be made safe (only possible when it is unsafe already).
+bool keep_track_separation(const CellParams& params, const Job& job, const CellState& state, Actions& actions,
                            const std::array<std::size_t, 2>& priority) noexcept;
 
 }  // namespace hbeam::sim

@@ -1,0 +1,307 @@
+// The rules of workcell.md, each on a hand-built case whose numbers are worked out in the comments.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "hbeam/sim/cell_rules.hpp"
+#include "hbeam/sim/environment.hpp"
+#include "scripted_controller.hpp"
+
+namespace hbeam::sim {
+namespace {
+
+using testing::make_job;
+
+// Steps with the given actions until the predicate holds or n steps pass; returns steps taken.
+template <typename Pred>
+int step_until(Environment& env, const Actions& actions, Pred pred, int n = 3000) {
+  int steps = 0;
+  while (!pred(env.state()) && steps < n && !env.done()) {
+    (void)env.step(actions);
+    ++steps;
+  }
+  return steps;
+}
+
+TEST(Environment, StartsWithEveryoneHomeAndGGripping) {
+  Environment env;
+  env.reset(make_job({{0, 2.0}}));
+  const CellState& s = env.state();
+  EXPECT_EQ(s.y[kGripper], 0.0);
+  EXPECT_EQ(s.y[kW1], 0.0);
+  EXPECT_EQ(s.y[kW2], 8.0);
+  EXPECT_EQ(s.y[kW3], 0.0);
+  EXPECT_EQ(s.y[kW4], 8.0);
+  EXPECT_EQ(s.gripper_phase, GripperPhase::kGripping);
+  // G is masked while gripping; the welders are free.
+  EXPECT_EQ(env.active_mask(), (std::array<float, 5>{0, 1, 1, 1, 1}));
+}
+
+TEST(Environment, TrackRangesAndArrivalSteps) {
+  const CellParams p;
+  EXPECT_DOUBLE_EQ(track_range(p, kW1).max, 7.0);
+  EXPECT_DOUBLE_EQ(track_range(p, kW2).min, 1.0);
+  EXPECT_DOUBLE_EQ(track_range(p, kGripper).max, 8.0);
+  // ceil((y - 0.1) / 0.2), with (0.3 - 0.1) / 0.2 counting as exactly one step.
+  EXPECT_EQ(steps_to_arrive(p, 0.3, 0.2), 1);
+  EXPECT_EQ(steps_to_arrive(p, 0.1, 0.2), 0);
+  EXPECT_EQ(steps_to_arrive(p, 0.05, 0.2), 0);
+  EXPECT_EQ(steps_to_arrive(p, 1.25, 0.2), 6);
+  EXPECT_EQ(steps_to_arrive(p, 7.9, 0.2), 39);
+}
+
+TEST(Environment, GrippingTakesTenStepsAndActionsAreIgnored) {
+  Environment env;
+  env.reset(make_job({{0, 2.0}}));
+  const Actions forward{1, 0, 0, 0, 0};
+  for (int i = 0; i < 9; ++i) (void)env.step(forward);
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kGripping);
+  EXPECT_EQ(env.state().y[kGripper], 0.0);
+  (void)env.step(forward);  // Step 10 completes the grip.
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kCarrying);
+  EXPECT_EQ(env.active_mask()[kGripper], 1.0f);
+  (void)env.step(forward);
+  EXPECT_NEAR(env.state().y[kGripper], 0.2, 1e-12);  // 1.0 * 2 m/s * 0.1 s.
+  (void)env.step(Actions{-0.5, 0, 0, 0, 0});
+  EXPECT_NEAR(env.state().y[kGripper], 0.1, 1e-12);
+  (void)env.step(Actions{-1, 0, 0, 0, 0});
+  EXPECT_EQ(env.state().y[kGripper], 0.0);  // Clipped to the track.
+  (void)env.step(Actions{5.0, 0, 0, 0, 0});
+  EXPECT_NEAR(env.state().y[kGripper], 0.2, 1e-12);  // Actions beyond [-1, 1] are clipped.
+  (void)env.step(Actions{std::nan(""), 0, 0, 0, 0});
+  EXPECT_NEAR(env.state().y[kGripper], 0.2, 1e-12);  // A NaN action does not move.
+}
+
+TEST(Environment, CooperationNeedsGHoldingAPlate) {
+  // Plate at 0.05: G (at home, 0) and W1 (home, 0) are both within 0.1 from the start, but G is
+  // gripping, so riveting starts only at the end of step 10.
+  Environment env;
+  env.reset(make_job({{0, 0.05}}));
+  const Actions still{};
+  for (int i = 0; i < 9; ++i) {
+    (void)env.step(still);
+    EXPECT_EQ(env.state().plates[0], PlateStatus::kPending);
+  }
+  (void)env.step(still);
+  EXPECT_EQ(env.state().plates[0], PlateStatus::kInProgress);
+  EXPECT_EQ(env.state().coop_welder, static_cast<int>(kW1));
+  EXPECT_EQ(env.state().y[kGripper], 0.05);  // Both snapped to the plate.
+  EXPECT_EQ(env.state().y[kW1], 0.05);
+  // 20 halted steps (11..30); the plate is done at the end of step 30, G is then within 0.1 of home,
+  // the last plate is done and everyone is home: the job ends at step 30 = LB = 10 + 20 + 0.
+  for (int i = 0; i < 19; ++i) (void)env.step(still);
+  EXPECT_FALSE(env.done());
+  (void)env.step(still);
+  EXPECT_TRUE(env.done());
+  EXPECT_EQ(env.result().makespan_steps, 30);
+  EXPECT_EQ(env.lower_bound(), 30);
+  EXPECT_TRUE(env.result().success);
+}
+
+TEST(Environment, BothMustBeWithinTolerance) {
+  Environment env;
+  env.reset(make_job({{1, 1.0}}));
+  const Actions still{};
+  for (int i = 0; i < 10; ++i) (void)env.step(still);
+  // G: 5 steps to 1.0. W3 is at 0.75 (0.25 short), outside the 0.1 tolerance.
+  for (int i = 0; i < 5; ++i) (void)env.step(Actions{1, 0, 0, i < 3 ? 0.25 / 0.3 : 0.0, 0});
+  ASSERT_NEAR(env.state().y[kGripper], 1.0, 1e-9);
+  ASSERT_NEAR(env.state().y[kW3], 0.75, 1e-9);
+  (void)env.step(still);
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kCarrying);  // G waits: no welder there.
+  EXPECT_EQ(env.state().wait_steps, 2);                           // End of steps 15 and 16.
+  // W3 at 0.75 moves 0.3 to 1.05 - within 0.1 - and both snap to 1.0.
+  (void)env.step(Actions{0, 0, 0, 1, 0});
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kCooperating);
+  EXPECT_EQ(env.state().y[kW3], 1.0);
+  EXPECT_EQ(env.state().y[kGripper], 1.0);
+  // A welder on the other side never cooperates: W1 was at home all along.
+  EXPECT_EQ(env.state().coop_welder, static_cast<int>(kW3));
+}
+
+TEST(Environment, HaltedStepsAreMaskedAndIgnoreActions) {
+  Environment env;
+  env.reset(make_job({{0, 0.05}, {1, 4.0}}));
+  const Actions push{1, 1, -1, 0, 0};
+  for (int i = 0; i < 10; ++i) (void)env.step(Actions{0, 0, 0, 0, 0});
+  ASSERT_EQ(env.state().gripper_phase, GripperPhase::kCooperating);
+  for (int i = 0; i < 20; ++i) {
+    const auto mask = env.active_mask();
+    EXPECT_EQ(mask[kGripper], 0.0f);
+    EXPECT_EQ(mask[kW1], 0.0f);
+    EXPECT_EQ(mask[kW2], 1.0f);
+    (void)env.step(push);
+    if (env.state().gripper_phase == GripperPhase::kCooperating) {
+      EXPECT_EQ(env.state().y[kGripper], 0.05);
+      EXPECT_EQ(env.state().y[kW1], 0.05);
+    }
+  }
+  EXPECT_EQ(env.state().plates[0], PlateStatus::kDone);
+}
+
+TEST(Environment, ReturnAndGripAfterEachPlate) {
+  // Plate 0 at y = 1.25 on the left, served by W1 pre-positioned there; plate 1 at 7.9 on the right.
+  Environment env;
+  env.reset(make_job({{0, 1.25}, {1, 7.9}}));
+  auto act = [&](double g) {
+    const CellState& s = env.state();
+    return Actions{g, std::clamp((1.25 - s.y[kW1]) / 0.3, -1.0, 1.0), 0, 0, 0};
+  };
+  for (int i = 0; i < 10; ++i) (void)env.step(act(0));
+  // ceil((1.25 - 0.1) / 0.2) = 6 steps: at 1.2 after step 16, within 0.1 of 1.25.
+  for (int i = 0; i < 6; ++i) (void)env.step(act(1));
+  EXPECT_EQ(env.state().step, 16);
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kCooperating);
+  for (int i = 0; i < 20; ++i) (void)env.step(act(1));
+  EXPECT_EQ(env.state().step, 36);
+  EXPECT_EQ(env.state().plates[0], PlateStatus::kDone);
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kReturning);
+  EXPECT_EQ(env.active_mask()[kW1], 1.0f);  // The welder is free at once.
+  // Return: 6 steps at full speed whatever the action; then 10 steps gripping.
+  for (int i = 0; i < 5; ++i) (void)env.step(act(1));
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kReturning);
+  EXPECT_NEAR(env.state().y[kGripper], 0.25, 1e-9);
+  (void)env.step(act(1));
+  EXPECT_EQ(env.state().step, 42);
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kGripping);
+  EXPECT_EQ(env.state().y[kGripper], 0.0);  // Snapped home from 0.05.
+  for (int i = 0; i < 10; ++i) {
+    EXPECT_EQ(env.active_mask()[kGripper], 0.0f);
+    (void)env.step(act(1));
+  }
+  EXPECT_EQ(env.state().gripper_phase, GripperPhase::kCarrying);
+  EXPECT_EQ(env.state().step, 52);
+}
+
+TEST(Environment, OnePlateJobFinishesInExactlyLB) {
+  // y = 1.25: LB = 10 + 20 + 2 * 6 = 42. W1 waits at the plate; G goes there at full speed.
+  Environment env;
+  const Job job = make_job({{0, 1.25}});
+  ASSERT_EQ(lower_bound_steps(env.params(), job), 42);
+  testing::ScriptedController c([](const CellParams&, const Job&, const CellState& s, Actions& a) {
+    a = {1.0, std::clamp((1.25 - s.y[kW1]) / 0.3, -1.0, 1.0), 0, 0, 0};
+  });
+  const EpisodeResult r = run_episode(env, c, job);
+  EXPECT_TRUE(r.success);
+  EXPECT_EQ(r.makespan_steps, 42);
+  EXPECT_DOUBLE_EQ(r.makespan_seconds, 4.2);
+  EXPECT_EQ(r.lb_steps, 42);
+  EXPECT_EQ(r.plates_done, 1);
+  // W1 reaches 1.25 after 5 steps and waits there from step 4 (at 1.2, within 0.1) to step 16:
+  // steps 4..15 count (at step 16 cooperation starts): 12 waiting steps. G never waits.
+  EXPECT_EQ(r.wait_steps, 12);
+}
+
+TEST(Environment, FinalReturnWaitsForTheLastRobot) {
+  // Same job, but W2 wandered down to 3.0 first. After the plate (step 36) everyone returns at full
+  // speed: G needs 6 steps, W2 ceil((8 - 3 - 0.1) / 0.3) = 17: the job ends at 36 + 17 = 53.
+  Environment env;
+  const Job job = make_job({{0, 1.25}});
+  testing::ScriptedController c([](const CellParams&, const Job&, const CellState& s, Actions& a) {
+    a = {1.0, std::clamp((1.25 - s.y[kW1]) / 0.3, -1.0, 1.0), std::clamp((3.0 - s.y[kW2]) / 0.3, -1.0, 1.0), 0, 0};
+  });
+  const EpisodeResult r = run_episode(env, c, job);
+  EXPECT_TRUE(r.success);
+  EXPECT_EQ(r.makespan_steps, 53);
+}
+
+TEST(Environment, FinalReturnIsMasked) {
+  Environment env;
+  env.reset(make_job({{0, 0.05}}));
+  (void)env.step(Actions{0, 0, -1, 0, 0});  // W2 moves to 7.7.
+  for (int i = 0; i < 29; ++i) (void)env.step(Actions{});
+  ASSERT_EQ(env.state().gripper_phase, GripperPhase::kFinalReturn);
+  EXPECT_EQ(env.active_mask(), (std::array<float, 5>{0, 0, 0, 0, 0}));
+  (void)env.step(Actions{0, 0, -1, 0, 0});  // Ignored: W2 goes home, within 0.1 and snapped.
+  EXPECT_TRUE(env.done());
+  EXPECT_EQ(env.result().makespan_steps, 31);
+  EXPECT_EQ(env.state().y[kW2], 8.0);
+}
+
+TEST(Environment, TrackMatesCloserThanSafeSeparationCollide) {
+  // W1 up from 0 and W2 down from 8, 0.3 m each a step: separation 8 - 0.6 t; 1.4 m after step 11,
+  // 0.8 m after step 12: a collision.
+  Environment env;
+  env.reset(make_job({{0, 4.0}}));
+  StepResult last;
+  for (int i = 0; i < 11; ++i) last = env.step(Actions{0, 1, -1, 0, 0});
+  EXPECT_FALSE(env.done());
+  EXPECT_NEAR(track_separation(env.state(), 0), 1.4, 1e-9);
+  last = env.step(Actions{0, 1, -1, 0, 0});
+  EXPECT_TRUE(env.done());
+  EXPECT_TRUE(env.result().collision);
+  EXPECT_FALSE(env.result().success);
+  EXPECT_TRUE(last.done);
+  EXPECT_LT(last.team_reward, -10.0);  // The collision penalty.
+}
+
+TEST(Environment, SeparationOfExactlySafeIsNoCollision) {
+  CellState s;
+  s.y = {0.0, 3.0, 4.0, 0.0, 8.0};
+  EXPECT_FALSE(has_collision(CellParams{}, s));
+  s.y[kW2] = 3.999;
+  EXPECT_TRUE(has_collision(CellParams{}, s));
+}
+
+TEST(Environment, TimesOutAtTheStepLimit) {
+  Environment env;
+  testing::ScriptedController idle([](const CellParams&, const Job&, const CellState&, Actions& a) { a.fill(0.0); });
+  const EpisodeResult r = run_episode(env, idle, make_job({{0, 3.0}}));
+  EXPECT_TRUE(r.timeout);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.makespan_steps, 2500);
+  // After the end, step() changes nothing.
+  const StepResult after = env.step(Actions{1, 1, 1, 1, 1});
+  EXPECT_TRUE(after.done);
+  EXPECT_EQ(env.state().step, 2500);
+}
+
+TEST(Environment, TeamRewardOfTheFirstStep) {
+  // One plate at y = 2.0. Step 1: G grips (idle bonus 0.05) at distance 2 from the plate
+  // (-0.05 * 2 / 8 = -0.0125); W1 and W3 at G's y (0); W2 and W4 8 m away (-0.02 each).
+  // Team: 0.0375 - 0.04 - 0.1 (step) - 0.01 * 1 (unfinished) = -0.1125.
+  Environment env;
+  env.reset(make_job({{0, 2.0}}));
+  const StepResult r = env.step(Actions{});
+  EXPECT_NEAR(r.rewards[kGripper], 0.0375, 1e-12);
+  EXPECT_NEAR(r.rewards[kW1], 0.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kW2], -0.02, 1e-12);
+  EXPECT_NEAR(r.team_reward, -0.1125, 1e-12);
+}
+
+TEST(Environment, CooperationBonusWhileWelding) {
+  Environment env;
+  env.reset(make_job({{0, 0.05}}));
+  StepResult r;
+  for (int i = 0; i < 11; ++i) r = env.step(Actions{});
+  // Step 11: welding at 0.05; G, W1 at 0.05; W3 at 0 (0.05 from G). W1: +0.05 bonus.
+  EXPECT_NEAR(r.rewards[kW1], 0.05, 1e-12);
+  EXPECT_NEAR(r.rewards[kW3], -0.02 * 0.05 / 8.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);  // At the plate, cooperating: no idle bonus.
+}
+
+TEST(Environment, RestoreContinuesExactlyAsBefore) {
+  const Job job = make_job({{0, 2.0}, {1, 5.5}, {0, 6.4}});
+  Environment a;
+  a.reset(job);
+  Actions act{1, 0.5, -0.3, 0.4, -0.2};
+  for (int i = 0; i < 40; ++i) (void)a.step(act);
+  Environment b;
+  b.restore(job, a.state());
+  for (int i = 0; i < 100; ++i) {
+    (void)a.step(act);
+    (void)b.step(act);
+  }
+  EXPECT_EQ(a.state().y, b.state().y);
+  EXPECT_EQ(a.state().step, b.state().step);
+}
+
+TEST(Environment, ResetRefusesABadJob) {
+  Environment env;
+  EXPECT_THROW(env.reset(make_job({{0, 9.0}})), std::invalid_argument);
+  EXPECT_THROW(env.reset(Job{}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace hbeam::sim
