@@ -9,7 +9,7 @@ DEPS := cmake ninja-build g++ pkg-config libboost1.81-dev libeigen3-dev nlohmann
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: all deps configure build test demo plots clean
+.PHONY: all deps configure build test demo bench clean
 
 all: build
 
@@ -34,9 +34,15 @@ build: deps configure
 test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS) --timeout 300
 
+# Until the daemon lands: the evaluator on the sample jobs and on the paper's five groups.
 demo: build
-	$(BUILD)/bin/hbeam-eval --policy fixed --plates 6-10 --jobs 50 --seed 1
-	$(BUILD)/bin/hbeam-eval --policy planner --plates 6-10 --jobs 50 --seed 1
+	$(BUILD)/bin/hbeam-eval --policy fixed --job examples/sample_jobs.json
+	$(BUILD)/bin/hbeam-eval --policy planner --job examples/sample_jobs.json
+	$(BUILD)/bin/hbeam-eval --policy fixed --plates 6-10 --jobs 200 --seed 1
+	$(BUILD)/bin/hbeam-eval --policy planner --plates 6-10 --jobs 200 --seed 1
+
+bench: build
+	$(BUILD)/bin/hbeam-bench-sim
 
 clean:
 	rm -rf $(BUILD)

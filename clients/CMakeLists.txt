@@ -1,3 +1,9 @@
 # Client programs: each uses the modules' public headers only.
 add_executable(hbeam-eval hbeam_eval_main.cpp)
 target_link_libraries(hbeam-eval PRIVATE hbeam::sim hbeam::options)
+
+if(HBEAM_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_executable(hbeam-bench-sim bench/sim_benchmark.cpp)
+  target_link_libraries(hbeam-bench-sim PRIVATE hbeam::sim benchmark::benchmark hbeam::options)
+endif()
