@@ -6,12 +6,11 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/fixed_policy.hpp"
@@ -82,7 +81,8 @@ Options parse(int argc, char** argv) {
       const std::string hi = dash == std::string::npos ? v : v.substr(dash + 1);
       o.min_plates = parse_count(lo, "--plates", hbeam::sim::kMaxPlates);
       o.max_plates = parse_count(hi, "--plates", hbeam::sim::kMaxPlates);
-      if (o.min_plates == 0 || o.min_plates > o.max_plates) fail("--plates takes A-B with 1 <= A <= B (got '" + v + "')");
+      if (o.min_plates == 0 || o.min_plates > o.max_plates)
+        fail("--plates takes A-B with 1 <= A <= B (got '" + v + "')");
     } else if (a == "--jobs") {
       o.jobs = parse_count(value(), "--jobs", 1'000'000);
       if (o.jobs == 0) fail("--jobs must be at least 1");
@@ -111,7 +111,8 @@ Options parse(int argc, char** argv) {
 hbeam::sim::ControllerFactory make_factory(const std::string& policy) {
   if (policy == "fixed") return [] { return std::make_unique<hbeam::sim::FixedPolicy>(); };
   if (policy == "planner") return [] { return std::make_unique<hbeam::sim::Planner>(); };
-  if (!std::filesystem::exists(policy)) fail("--policy '" + policy + "' is neither fixed, planner nor a model file");
+  if (!std::filesystem::exists(policy))
+    fail("--policy '" + policy + "' is neither fixed, planner nor a model file");
   fail("--policy '" + policy + "': learned model files are not supported by this build yet");
 }
 

@@ -4,9 +4,8 @@
 #include <fstream>
 #include <functional>
 #include <map>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 namespace hbeam::sim {
 namespace {
@@ -18,7 +17,8 @@ std::string format_number(double value) {
 }
 
 void require(bool condition, const std::string& key, const std::string& rule, double value) {
-  if (!condition) throw ConfigError("cell parameter '" + key + "' " + rule + " (got " + format_number(value) + ")");
+  if (!condition)
+    throw ConfigError("cell parameter '" + key + "' " + rule + " (got " + format_number(value) + ")");
 }
 
 void require_positive(double value, const std::string& key) {
@@ -45,7 +45,8 @@ void read_integer(const nlohmann::json& json, const std::string& key, int& out) 
 
 using Reader = std::function<void(const nlohmann::json&)>;
 
-void read_object(const nlohmann::json& json, const std::string& prefix, const std::map<std::string, Reader>& readers) {
+void read_object(const nlohmann::json& json, const std::string& prefix,
+                 const std::map<std::string, Reader>& readers) {
   if (!json.is_object()) {
     throw ConfigError(prefix.empty() ? "cell parameters must be a JSON object"
                                      : "cell parameter '" + prefix + "' must be a JSON object");

@@ -102,7 +102,8 @@ CellState initial_state(const CellParams& params, const Job& job) noexcept {
   for (std::size_t a = 0; a < kAgentCount; ++a) state.y[a] = home_position(params, a);
   state.gripper_phase = GripperPhase::kGripping;
   state.welder_phase.fill(WelderPhase::kFree);
-  for (std::size_t i = 0; i < kMaxPlates; ++i) state.plates[i] = i < job.size() ? PlateStatus::kPending : PlateStatus::kDone;
+  for (std::size_t i = 0; i < kMaxPlates; ++i)
+    state.plates[i] = i < job.size() ? PlateStatus::kPending : PlateStatus::kDone;
   return state;
 }
 

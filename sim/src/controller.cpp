@@ -28,7 +28,8 @@ double action_towards(const CellParams& params, std::size_t agent, double y, dou
 namespace {
 
 // Where G may be when this step's cooperation check runs, if one can start this step at all.
-std::optional<double> gripper_at_check(const CellParams& params, const CellState& state, const Actions& actions) noexcept {
+std::optional<double> gripper_at_check(const CellParams& params, const CellState& state,
+                                       const Actions& actions) noexcept {
   if (state.gripper_phase == GripperPhase::kCarrying) {
     const TrackRange r = track_range(params, kGripper);
     const double a = std::isfinite(actions[kGripper]) ? std::clamp(actions[kGripper], -1.0, 1.0) : 0.0;
@@ -42,8 +43,8 @@ std::optional<double> gripper_at_check(const CellParams& params, const CellState
 
 // The position a welder may end the step at once the arrival snap is counted: y itself, or the y of
 // a pending plate that it and G will both have arrived at, whichever lies further in direction dir.
-double snap_reach(const CellParams& params, const Job& job, const CellState& state, std::optional<double> gripper,
-                  std::size_t welder, double y, double dir) noexcept {
+double snap_reach(const CellParams& params, const Job& job, const CellState& state,
+                  std::optional<double> gripper, std::size_t welder, double y, double dir) noexcept {
   double reach = y;
   if (!gripper) return reach;
   for (std::size_t i = 0; i < job.size(); ++i) {
@@ -77,11 +78,13 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
       return free ? r.contains(y) && std::abs(y - state.y[a]) <= step + kTolerance : y == state.y[a];
     };
     auto next = [&](std::size_t a, bool free, const TrackRange& r) {
-      return free ? std::clamp(state.y[a] + std::clamp(actions[a], -1.0, 1.0) * step, r.min, r.max) : state.y[a];
+      return free ? std::clamp(state.y[a] + std::clamp(actions[a], -1.0, 1.0) * step, r.min, r.max)
+                  : state.y[a];
     };
     // Separation after the step, snaps included: p's reach towards o, o's reach towards p.
     auto separation = [&](double yp, double yo) {
-      return dir * (snap_reach(params, job, state, gripper, o, yo, -dir) - snap_reach(params, job, state, gripper, p, yp, dir));
+      return dir * (snap_reach(params, job, state, gripper, o, yo, -dir) -
+                    snap_reach(params, job, state, gripper, p, yp, dir));
     };
     double yp = next(p, p_free, p_range);
     double yo = next(o, o_free, o_range);
@@ -89,7 +92,8 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
     // The mate gives way if it can; else it backs off as far as it can and p holds back.
     const double reach_p = snap_reach(params, job, state, gripper, p, yp, dir);
     bool fixed = false;
-    for (double candidate : {reach_p + dir * params.safe_separation, reach_p + dir * (params.safe_separation + slack)}) {
+    for (double candidate :
+         {reach_p + dir * params.safe_separation, reach_p + dir * (params.safe_separation + slack)}) {
       if (reachable(o, o_free, o_range, candidate) && separation(yp, candidate) >= d) {
         yo = candidate;
         fixed = true;
@@ -99,7 +103,8 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
     if (!fixed) {
       yo = o_free ? std::clamp(state.y[o] + dir * step, o_range.min, o_range.max) : state.y[o];
       const double reach_o = snap_reach(params, job, state, gripper, o, yo, -dir);
-      for (double candidate : {reach_o - dir * params.safe_separation, reach_o - dir * (params.safe_separation + slack), state.y[p]}) {
+      for (double candidate : {reach_o - dir * params.safe_separation,
+                               reach_o - dir * (params.safe_separation + slack), state.y[p]}) {
         if (reachable(p, p_free, p_range, candidate) && separation(candidate, yo) >= d) {
           yp = candidate;
           fixed = true;

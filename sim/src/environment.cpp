@@ -29,7 +29,9 @@ Environment::Environment(const CellParams& params) : params_(params) {
   lb_steps_ = lower_bound_steps(params_, job_);
 }
 
-void Environment::reset(const Job& job) { restore(job, initial_state(params_, job)); }
+void Environment::reset(const Job& job) {
+  restore(job, initial_state(params_, job));
+}
 
 void Environment::restore(const Job& job, const CellState& state) {
   if (auto error = check_job(job, params_)) throw std::invalid_argument("Environment: " + *error);
@@ -185,10 +187,10 @@ StepResult Environment::rewards() const noexcept {
   for (std::size_t i = 0; i < job_.size(); ++i) {
     if (state_.plates[i] != PlateStatus::kDone) plate_distance += std::abs(state_.y[kGripper] - job_[i].y);
   }
-  const bool non_cooperative = state_.gripper_phase == GripperPhase::kReturning ||
-                               state_.gripper_phase == GripperPhase::kGripping;
-  out.rewards[kGripper] =
-      -r.gripper_distance_weight * plate_distance * inv_length + (non_cooperative ? r.gripper_idle_bonus : 0.0);
+  const bool non_cooperative =
+      state_.gripper_phase == GripperPhase::kReturning || state_.gripper_phase == GripperPhase::kGripping;
+  out.rewards[kGripper] = -r.gripper_distance_weight * plate_distance * inv_length +
+                          (non_cooperative ? r.gripper_idle_bonus : 0.0);
   for (std::size_t w = kW1; w <= kW4; ++w) {
     const bool welding = state_.welder(w) == WelderPhase::kCooperating;
     out.rewards[w] = -r.welder_distance_weight * std::abs(state_.y[w] - state_.y[kGripper]) * inv_length +

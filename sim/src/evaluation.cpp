@@ -32,7 +32,8 @@ std::vector<GroupStats> evaluate_jobs(const CellParams& params, const std::vecto
   std::vector<std::exception_ptr> errors(threads);
   auto worker = [&](unsigned t) {
     try {
-      for (std::size_t i = next++; i < jobs.size(); i = next++) results[i] = run_episode(envs[t], *controllers[t], jobs[i]);
+      for (std::size_t i = next++; i < jobs.size(); i = next++)
+        results[i] = run_episode(envs[t], *controllers[t], jobs[i]);
     } catch (...) {
       errors[t] = std::current_exception();
       next = jobs.size();

@@ -3,10 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <stdexcept>
-
-#include <nlohmann/json.hpp>
 
 #include "hbeam/sim/cell_rules.hpp"
 
@@ -20,8 +19,8 @@ std::string metres(double value) {
 }
 
 // Parses one {"plates": [...]} object; `where` prefixes messages when the file holds several jobs.
-std::optional<std::string> parse_one(const nlohmann::json& json, const CellParams& params, const std::string& where,
-                                     Job& job) {
+std::optional<std::string> parse_one(const nlohmann::json& json, const CellParams& params,
+                                     const std::string& where, Job& job) {
   if (!json.is_object()) return where + "a job must be a JSON object with a \"plates\" array";
   for (const auto& [key, value] : json.items()) {
     if (key != "plates") return where + "unknown key '" + key + "' in job";
@@ -43,7 +42,8 @@ std::optional<std::string> parse_one(const nlohmann::json& json, const CellParam
     const auto y = plate.find("y");
     if (side == plate.end() || !side->is_number_integer()) return name + ": side must be 0 or 1";
     const auto side_value = side->get<long long>();
-    if (side_value != 0 && side_value != 1) return name + ": side must be 0 or 1 (got " + std::to_string(side_value) + ")";
+    if (side_value != 0 && side_value != 1)
+      return name + ": side must be 0 or 1 (got " + std::to_string(side_value) + ")";
     if (y == plate.end() || !y->is_number()) return name + ": y must be a number of metres";
     job.push_back(Plate{static_cast<int>(side_value), y->get<double>()});
     ++index;
@@ -59,7 +59,8 @@ Job::Job(std::span<const Plate> plates) {
 }
 
 void Job::push_back(const Plate& plate) {
-  if (count_ == kMaxPlates) throw std::length_error("a job holds at most " + std::to_string(kMaxPlates) + " plates");
+  if (count_ == kMaxPlates)
+    throw std::length_error("a job holds at most " + std::to_string(kMaxPlates) + " plates");
   plates_[count_++] = plate;
 }
 
@@ -72,12 +73,14 @@ nlohmann::json Job::to_json() const {
 std::optional<std::string> check_job(const Job& job, const CellParams& params) {
   if (job.empty()) return "job has no plates";
   if (job.size() > static_cast<std::size_t>(params.max_plates)) {
-    return "job has " + std::to_string(job.size()) + " plates (maximum " + std::to_string(params.max_plates) + ")";
+    return "job has " + std::to_string(job.size()) + " plates (maximum " + std::to_string(params.max_plates) +
+           ")";
   }
   for (std::size_t i = 0; i < job.size(); ++i) {
     const Plate& p = job[i];
     const std::string name = "plate " + std::to_string(i);
-    if (p.side != 0 && p.side != 1) return name + ": side must be 0 or 1 (got " + std::to_string(p.side) + ")";
+    if (p.side != 0 && p.side != 1)
+      return name + ": side must be 0 or 1 (got " + std::to_string(p.side) + ")";
     if (!std::isfinite(p.y) || p.y < 0.0 || p.y > params.beam_length) {
       return name + ": y = " + metres(p.y) + " is outside the beam [0, " + metres(params.beam_length) + "]";
     }
@@ -85,8 +88,8 @@ std::optional<std::string> check_job(const Job& job, const CellParams& params) {
       const Plate& q = job[j];
       const double gap = std::abs(p.y - q.y);
       if (q.side == p.side && gap < params.min_plate_spacing - kTolerance) {
-        return name + ": " + metres(gap) + " m from plate " + std::to_string(j) + " on side " + std::to_string(p.side) +
-               " (minimum spacing " + metres(params.min_plate_spacing) + " m)";
+        return name + ": " + metres(gap) + " m from plate " + std::to_string(j) + " on side " +
+               std::to_string(p.side) + " (minimum spacing " + metres(params.min_plate_spacing) + " m)";
       }
     }
   }

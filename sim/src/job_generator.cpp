@@ -14,7 +14,9 @@ constexpr std::uint64_t splitmix64(std::uint64_t& state) noexcept {
   return z ^ (z >> 31);
 }
 
-constexpr std::uint64_t rotl(std::uint64_t x, int k) noexcept { return (x << k) | (x >> (64 - k)); }
+constexpr std::uint64_t rotl(std::uint64_t x, int k) noexcept {
+  return (x << k) | (x >> (64 - k));
+}
 
 // Redraws per plate before giving up: 16 plates block at most 6.4 m of an 8 m beam.
 constexpr int kMaxDraws = 100000;
@@ -37,7 +39,9 @@ std::uint64_t Random::next() noexcept {
   return result;
 }
 
-double Random::uniform() noexcept { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
+double Random::uniform() noexcept {
+  return static_cast<double>(next() >> 11) * 0x1.0p-53;
+}
 
 std::uint64_t derive_seed(std::uint64_t seed, std::uint64_t a, std::uint64_t b) noexcept {
   std::uint64_t state = seed;
@@ -61,14 +65,16 @@ Job generate_job(std::size_t plates, std::uint64_t seed, const CellParams& param
       const Plate candidate{random.coin() ? 1 : 0, random.uniform() * params.beam_length};
       placed = true;
       for (const Plate& other : job.plates()) {
-        if (other.side == candidate.side && std::abs(other.y - candidate.y) < params.min_plate_spacing - kTolerance) {
+        if (other.side == candidate.side &&
+            std::abs(other.y - candidate.y) < params.min_plate_spacing - kTolerance) {
           placed = false;
           break;
         }
       }
       if (placed) job.push_back(candidate);
     }
-    if (!placed) throw ConfigError("cannot place " + std::to_string(plates) + " plates at the configured spacing");
+    if (!placed)
+      throw ConfigError("cannot place " + std::to_string(plates) + " plates at the configured spacing");
   }
   return job;
 }

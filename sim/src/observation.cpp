@@ -9,7 +9,9 @@
 namespace hbeam::sim {
 namespace {
 
-float f(double value) noexcept { return static_cast<float>(value); }
+float f(double value) noexcept {
+  return static_cast<float>(value);
+}
 
 // Pending plates of one side, nearest `origin` first (ties: lower index), at most kMaxPlates.
 struct PlateList {
@@ -37,8 +39,9 @@ void sort_plates(std::size_t* first, std::size_t count, Less less) noexcept {
 }
 
 void sort_by_distance(PlateList& list, const Job& job, double origin) noexcept {
-  sort_plates(list.index.data(), list.count,
-              [&](std::size_t a, std::size_t b) { return std::abs(job[a].y - origin) < std::abs(job[b].y - origin); });
+  sort_plates(list.index.data(), list.count, [&](std::size_t a, std::size_t b) {
+    return std::abs(job[a].y - origin) < std::abs(job[b].y - origin);
+  });
 }
 
 float phase_progress(const CellParams& params, const CellState& state) noexcept {
@@ -60,9 +63,10 @@ void gripper_observation(const CellParams& params, const Job& job, const CellSta
   out[k++] = f(g * inv_l);
   out[k++] = state.gripper_phase == GripperPhase::kCarrying ? 1.0f : 0.0f;
   out[k++] = state.gripper_phase == GripperPhase::kCooperating ? 1.0f : 0.0f;
-  out[k++] = (state.gripper_phase == GripperPhase::kReturning || state.gripper_phase == GripperPhase::kGripping)
-                 ? 1.0f
-                 : 0.0f;
+  out[k++] =
+      (state.gripper_phase == GripperPhase::kReturning || state.gripper_phase == GripperPhase::kGripping)
+          ? 1.0f
+          : 0.0f;
   out[k++] = phase_progress(params, state);
   for (std::size_t w = kW1; w <= kW4; ++w) out[k++] = f(state.y[w] * inv_l);
   out[k++] = f(pending_plates(job, state) / static_cast<double>(kMaxPlates));
@@ -85,7 +89,9 @@ void welder_observation(const CellParams& params, const Job& job, const CellStat
   const bool welding = state.welder(agent) == WelderPhase::kCooperating;
   const int side = welder_side(agent);
   PlateList list = pending_on_side(job, state, side);
-  sort_by_distance(list, job, y);
+  // Lowest first: G serves a beam from its home end, so the lowest plates are the next ones.
+  sort_plates(list.index.data(), list.count,
+              [&](std::size_t a, std::size_t b) { return job[a].y < job[b].y; });
   std::size_t k = 0;
   out[k++] = f(y * inv_l);
   out[k++] = welding ? 1.0f : 0.0f;
@@ -121,9 +127,11 @@ void build_global_state(const CellParams& params, const Job& job, const CellStat
   std::size_t k = 0;
   out[k++] = f(static_cast<double>(state.step) / params.max_steps);
   for (std::size_t a = 0; a < kAgentCount; ++a) out[k++] = f(state.y[a] * inv_l);
-  for (int phase = 0; phase < 6; ++phase) out[k++] = static_cast<int>(state.gripper_phase) == phase ? 1.0f : 0.0f;
+  for (int phase = 0; phase < 6; ++phase)
+    out[k++] = static_cast<int>(state.gripper_phase) == phase ? 1.0f : 0.0f;
   out[k++] = phase_progress(params, state);
-  for (std::size_t w = kW1; w <= kW4; ++w) out[k++] = state.welder(w) == WelderPhase::kCooperating ? 1.0f : 0.0f;
+  for (std::size_t w = kW1; w <= kW4; ++w)
+    out[k++] = state.welder(w) == WelderPhase::kCooperating ? 1.0f : 0.0f;
   out[k++] = f(pending_plates(job, state) / static_cast<double>(kMaxPlates));
   out[k++] = f(remaining_lower_bound_steps(params, job, state) / static_cast<double>(params.max_steps));
   for (int side = 0; side < 2; ++side) {

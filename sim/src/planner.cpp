@@ -34,8 +34,8 @@ struct Sweep {
 
 // Nearest point to `desired` in [lo, hi] that lies outside the arrival window of every pending plate
 // of `side` inside G's sweep. Falls back to `desired` clamped when every candidate is blocked.
-double avoid_windows(const CellParams& params, const Job& job, const CellState& state, int side, const Sweep& sweep,
-                     double desired, double lo, double hi) noexcept {
+double avoid_windows(const CellParams& params, const Job& job, const CellState& state, int side,
+                     const Sweep& sweep, double desired, double lo, double hi) noexcept {
   const double tol = params.arrival_tolerance;
   auto blocked = [&](double y) {
     for (std::size_t i = 0; i < job.size(); ++i) {
@@ -75,7 +75,8 @@ bool PlanExecutor::diverged(const Job& job, const CellState& state) const noexce
     if (status == PlateStatus::kDone) return true;
     if (status == PlateStatus::kInProgress && i != cur) return true;
   }
-  for (std::size_t i = 0; i < plan_.count; ++i) planned += status_of(state, plan_.steps[i]) != PlateStatus::kDone;
+  for (std::size_t i = 0; i < plan_.count; ++i)
+    planned += status_of(state, plan_.steps[i]) != PlateStatus::kDone;
   return planned != static_cast<std::size_t>(pending_plates(job, state)) + (state.coop_plate >= 0 ? 1u : 0u);
 }
 
@@ -136,8 +137,9 @@ void PlanExecutor::decide(const CellParams& params, const Job& job, const CellSt
     }
     double to = desired_target(o);
     if (state.welder(o) == WelderPhase::kFree) {
-      to = next[o] == head && to >= lo && to <= hi ? to
-                                                   : avoid_windows(params, job, state, side, sweep, to, lo, std::max(lo, hi));
+      to = next[o] == head && to >= lo && to <= hi
+               ? to
+               : avoid_windows(params, job, state, side, sweep, to, lo, std::max(lo, hi));
     }
     target[p] = tp;
     target[o] = to;
@@ -183,10 +185,10 @@ void assign_welders(const CellParams& params, const Job& job, const CellState& s
       const bool high_ok = welder_can_serve(params, high, plate);
       if (low_ok && high_ok) {
         // Serving from below needs the high welder out of the way above, and vice versa.
-        const double low_cost = std::abs(at[low] - plate.y) +
-                                std::max(0.0, plate.y + params.safe_separation - at[high]);
-        const double high_cost = std::abs(at[high] - plate.y) +
-                                 std::max(0.0, at[low] - (plate.y - params.safe_separation));
+        const double low_cost =
+            std::abs(at[low] - plate.y) + std::max(0.0, plate.y + params.safe_separation - at[high]);
+        const double high_cost =
+            std::abs(at[high] - plate.y) + std::max(0.0, at[low] - (plate.y - params.safe_separation));
         step.welder = static_cast<int>(high_cost < low_cost ? high : low);
       } else {
         step.welder = static_cast<int>(low_ok ? low : high);
@@ -210,7 +212,8 @@ Plan Planner::search(const CellParams& params, const Job& job, const CellState& 
     fixed = 1;
   }
   for (std::size_t i = 0; i < job.size(); ++i) {
-    if (state.plates[i] == PlateStatus::kPending) seed.steps[seed.count++] = PlanStep{static_cast<int>(i), -1};
+    if (state.plates[i] == PlateStatus::kPending)
+      seed.steps[seed.count++] = PlanStep{static_cast<int>(i), -1};
   }
   auto by_y = [&](const PlanStep& a, const PlanStep& b) {
     const Plate& pa = job[static_cast<std::size_t>(a.plate)];
@@ -260,14 +263,16 @@ Plan Planner::search(const CellParams& params, const Job& job, const CellState& 
       improved = consider(candidate);
     }
     for (std::size_t i = fixed; i < best.count && !improved && evaluations < options_.max_evaluations; ++i) {
-      for (std::size_t j = i + 1; j < best.count && !improved && evaluations < options_.max_evaluations; ++j) {
+      for (std::size_t j = i + 1; j < best.count && !improved && evaluations < options_.max_evaluations;
+           ++j) {
         Plan candidate = best;
         std::swap(candidate.steps[i], candidate.steps[j]);
         improved = consider(candidate);
       }
     }
     for (std::size_t i = fixed; i < best.count && !improved && evaluations < options_.max_evaluations; ++i) {
-      for (std::size_t j = fixed; j < best.count && !improved && evaluations < options_.max_evaluations; ++j) {
+      for (std::size_t j = fixed; j < best.count && !improved && evaluations < options_.max_evaluations;
+           ++j) {
         if (j == i || j == i + 1) continue;  // Moving next to itself is a no-op or a swap.
         Plan candidate = best;
         const PlanStep moved = candidate.steps[i];
@@ -294,7 +299,8 @@ void Planner::reset(const CellParams& params, const Job& job, const CellState& s
   executor_.set_plan(search(params, job, state));
 }
 
-void Planner::decide(const CellParams& params, const Job& job, const CellState& state, Actions& actions) noexcept {
+void Planner::decide(const CellParams& params, const Job& job, const CellState& state,
+                     Actions& actions) noexcept {
   try {
     if (executor_.diverged(job, state)) executor_.set_plan(search(params, job, state));
     executor_.decide(params, job, state, actions);

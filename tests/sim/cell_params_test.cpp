@@ -1,9 +1,9 @@
-#include <gtest/gtest.h>
+#include "hbeam/sim/cell_params.hpp"
+
 #include <gmock/gmock.h>
+#include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
-
-#include "hbeam/sim/cell_params.hpp"
 
 namespace hbeam::sim {
 namespace {
@@ -57,7 +57,8 @@ TEST(CellParams, MissingKeysKeepDefaults) {
 TEST(CellParams, BadValuesNameTheKey) {
   EXPECT_THAT(error_of({{"gripper_speed", -2.0}}), HasSubstr("'gripper_speed' must be a positive number"));
   EXPECT_THAT(error_of({{"welder_speed", 0}}), HasSubstr("'welder_speed'"));
-  EXPECT_THAT(error_of({{"safe_separation", 9.0}}), HasSubstr("'safe_separation' must be less than beam_length"));
+  EXPECT_THAT(error_of({{"safe_separation", 9.0}}),
+              HasSubstr("'safe_separation' must be less than beam_length"));
   EXPECT_THAT(error_of({{"grip_steps", 0}}), HasSubstr("'grip_steps' must be at least 1"));
   EXPECT_THAT(error_of({{"grip_steps", 2.5}}), HasSubstr("'grip_steps' must be an integer"));
   EXPECT_THAT(error_of({{"dt", "fast"}}), HasSubstr("'dt' must be a number"));

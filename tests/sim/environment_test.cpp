@@ -1,11 +1,12 @@
 // The rules of workcell.md, each on a hand-built case whose numbers are worked out in the comments.
 
+#include "hbeam/sim/environment.hpp"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
 #include "hbeam/sim/cell_rules.hpp"
-#include "hbeam/sim/environment.hpp"
 #include "scripted_controller.hpp"
 
 namespace hbeam::sim {
@@ -199,7 +200,8 @@ TEST(Environment, FinalReturnWaitsForTheLastRobot) {
   Environment env;
   const Job job = make_job({{0, 1.25}});
   testing::ScriptedController c([](const CellParams&, const Job&, const CellState& s, Actions& a) {
-    a = {1.0, std::clamp((1.25 - s.y[kW1]) / 0.3, -1.0, 1.0), std::clamp((3.0 - s.y[kW2]) / 0.3, -1.0, 1.0), 0, 0};
+    a = {1.0, std::clamp((1.25 - s.y[kW1]) / 0.3, -1.0, 1.0), std::clamp((3.0 - s.y[kW2]) / 0.3, -1.0, 1.0),
+         0, 0};
   });
   const EpisodeResult r = run_episode(env, c, job);
   EXPECT_TRUE(r.success);
@@ -246,7 +248,8 @@ TEST(Environment, SeparationOfExactlySafeIsNoCollision) {
 
 TEST(Environment, TimesOutAtTheStepLimit) {
   Environment env;
-  testing::ScriptedController idle([](const CellParams&, const Job&, const CellState&, Actions& a) { a.fill(0.0); });
+  testing::ScriptedController idle(
+      [](const CellParams&, const Job&, const CellState&, Actions& a) { a.fill(0.0); });
   const EpisodeResult r = run_episode(env, idle, make_job({{0, 3.0}}));
   EXPECT_TRUE(r.timeout);
   EXPECT_FALSE(r.success);

@@ -1,13 +1,13 @@
+#include "hbeam/sim/job.hpp"
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <cstdio>
 #include <fstream>
-
 #include <nlohmann/json.hpp>
 
 #include "hbeam/sim/cell_rules.hpp"
-#include "hbeam/sim/job.hpp"
 #include "hbeam/sim/job_generator.hpp"
 
 namespace hbeam::sim {
@@ -15,10 +15,13 @@ namespace {
 
 using ::testing::HasSubstr;
 
-std::string error_of(std::string_view text) { return parse_jobs_text(text, CellParams{}).error; }
+std::string error_of(std::string_view text) {
+  return parse_jobs_text(text, CellParams{}).error;
+}
 
 TEST(JobFile, ParsesTheSpecExample) {
-  const auto r = parse_jobs_text(R"({"plates": [{"side": 0, "y": 1.25}, {"side": 1, "y": 6.4}]})", CellParams{});
+  const auto r =
+      parse_jobs_text(R"({"plates": [{"side": 0, "y": 1.25}, {"side": 1, "y": 6.4}]})", CellParams{});
   ASSERT_TRUE(r.ok()) << r.error;
   ASSERT_EQ(r.jobs.size(), 1u);
   ASSERT_EQ(r.jobs[0].size(), 2u);
@@ -42,12 +45,16 @@ TEST(JobFile, BadPlatesAreRefusedByName) {
   EXPECT_THAT(error_of(R"({"plates": [{"side": 0, "y": 1.0}, {"side": 1, "y": 8.5}]})"),
               HasSubstr("plate 1: y = 8.5 is outside the beam [0, 8]"));
   EXPECT_THAT(error_of(R"({"plates": [{"side": 0, "y": -0.1}]})"), HasSubstr("plate 0: y = -0.1 is outside"));
-  EXPECT_THAT(error_of(R"({"plates": [{"side": 0, "y": 2.0}, {"side": 1, "y": 2.1}, {"side": 0, "y": 2.15}]})"),
-              HasSubstr("plate 2: 0.15 m from plate 0 on side 0"));
-  EXPECT_THAT(error_of(R"({"plates": [{"side": 2, "y": 1.0}]})"), HasSubstr("plate 0: side must be 0 or 1 (got 2)"));
-  EXPECT_THAT(error_of(R"({"plates": [{"side": "left", "y": 1.0}]})"), HasSubstr("plate 0: side must be 0 or 1"));
+  EXPECT_THAT(
+      error_of(R"({"plates": [{"side": 0, "y": 2.0}, {"side": 1, "y": 2.1}, {"side": 0, "y": 2.15}]})"),
+      HasSubstr("plate 2: 0.15 m from plate 0 on side 0"));
+  EXPECT_THAT(error_of(R"({"plates": [{"side": 2, "y": 1.0}]})"),
+              HasSubstr("plate 0: side must be 0 or 1 (got 2)"));
+  EXPECT_THAT(error_of(R"({"plates": [{"side": "left", "y": 1.0}]})"),
+              HasSubstr("plate 0: side must be 0 or 1"));
   EXPECT_THAT(error_of(R"({"plates": [{"side": 0}]})"), HasSubstr("plate 0: y must be a number"));
-  EXPECT_THAT(error_of(R"({"plates": [{"side": 0, "y": 1, "z": 0}]})"), HasSubstr("plate 0: unknown key 'z'"));
+  EXPECT_THAT(error_of(R"({"plates": [{"side": 0, "y": 1, "z": 0}]})"),
+              HasSubstr("plate 0: unknown key 'z'"));
   EXPECT_THAT(error_of(R"({"plates": []})"), HasSubstr("job has no plates"));
   EXPECT_THAT(error_of(R"({"plate": []})"), HasSubstr("unknown key 'plate'"));
   EXPECT_THAT(error_of(R"([{"plates": [{"side": 0, "y": 1}]}, {"plates": [{"side": 0, "y": 9}]}])"),
@@ -71,15 +78,11 @@ TEST(JobFile, MoreThan32PlatesAreRefused) {
 
 TEST(JobFile, FilesAreReadAndErrorsNameThem) {
   const std::string path = ::testing::TempDir() + "/hbeam_job_test.json";
-  {
-    std::ofstream(path) << R"({"plates": [{"side": 1, "y": 3.5}]})";
-  }
+  { std::ofstream(path) << R"({"plates": [{"side": 1, "y": 3.5}]})"; }
   const auto good = load_job_file(path, CellParams{});
   ASSERT_TRUE(good.ok()) << good.error;
   EXPECT_DOUBLE_EQ(good.jobs[0][0].y, 3.5);
-  {
-    std::ofstream(path) << R"({"plates": [{"side": 1, "y": 30}]})";
-  }
+  { std::ofstream(path) << R"({"plates": [{"side": 1, "y": 30}]})"; }
   EXPECT_THAT(load_job_file(path, CellParams{}).error, HasSubstr(path + ": plate 0"));
   std::remove(path.c_str());
   EXPECT_THAT(load_job_file(path, CellParams{}).error, HasSubstr("cannot open job file"));

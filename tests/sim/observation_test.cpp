@@ -1,9 +1,10 @@
+#include "hbeam/sim/observation.hpp"
+
 #include <gtest/gtest.h>
 
 #include <vector>
 
 #include "hbeam/sim/environment.hpp"
-#include "hbeam/sim/observation.hpp"
 #include "scripted_controller.hpp"
 
 namespace hbeam::sim {
@@ -58,14 +59,15 @@ TEST(Observation, WelderSeesItsSideOnlyAndNotWhetherGHoldsAPlate) {
   const auto carrying = observe(job, s, kW2);
   EXPECT_EQ(gripping, carrying);  // Partial observability: G's phase is hidden from welders.
   EXPECT_FLOAT_EQ(carrying[0], 5.0f / 8);
-  EXPECT_FLOAT_EQ(carrying[3], 1.0f / 8);  // Mate W1.
-  EXPECT_FLOAT_EQ(carrying[4], 0.0f);      // G.
-  EXPECT_FLOAT_EQ(carrying[6], 2.0f / 32); // Two plates on the left.
-  // Nearest first: plate 2 (6.0, 1 m away), then plate 0 (2.0, 3 m away).
-  EXPECT_FLOAT_EQ(carrying[7], 1.0f / 8);
-  EXPECT_FLOAT_EQ(carrying[8], 6.0f / 8);
+  EXPECT_FLOAT_EQ(carrying[3], 1.0f / 8);   // Mate W1.
+  EXPECT_FLOAT_EQ(carrying[4], 0.0f);       // G.
+  EXPECT_FLOAT_EQ(carrying[6], 2.0f / 32);  // Two plates on the left.
+  // Lowest first: plate 0 (2.0: 3 m below W2, 2 m above G), then plate 2 (6.0).
+  EXPECT_FLOAT_EQ(carrying[7], -3.0f / 8);
+  EXPECT_FLOAT_EQ(carrying[8], 2.0f / 8);
   EXPECT_EQ(carrying[9], 1.0f);
-  EXPECT_FLOAT_EQ(carrying[10], -3.0f / 8);
+  EXPECT_FLOAT_EQ(carrying[10], 1.0f / 8);
+  EXPECT_FLOAT_EQ(carrying[11], 6.0f / 8);
   EXPECT_EQ(carrying[12], 1.0f);
   EXPECT_EQ(carrying[15], 0.0f);  // Third slot empty: plate 1 is on the right beam.
   // Identity one-hot: W2.

@@ -63,8 +63,8 @@ TEST(Yardsticks, NeverCollideOnRandomJobsOf1To16Plates) {
 
 TEST(Planner, WithinTwoPercentOfLBOn6To10Plates) {
   const CellParams p;
-  const auto groups = evaluate_jobs(p, standard_jobs(p, 6, 10, 40, 2026),
-                                    [] { return std::make_unique<Planner>(); }, 2);
+  const auto groups = evaluate_jobs(
+      p, standard_jobs(p, 6, 10, 40, 2026), [] { return std::make_unique<Planner>(); }, 2);
   double makespan = 0.0;
   double lb = 0.0;
   for (const auto& g : groups) {
@@ -108,8 +108,10 @@ TEST(Planner, ReplansWhenThePlanIsLeft) {
 TEST(Evaluation, ResultsDoNotDependOnThreads) {
   const CellParams p;
   const auto jobs = standard_jobs(p, 6, 7, 10, 3);
-  const auto one = evaluate_jobs(p, jobs, [] { return std::make_unique<Planner>(); }, 1);
-  const auto two = evaluate_jobs(p, jobs, [] { return std::make_unique<Planner>(); }, 2);
+  const auto one = evaluate_jobs(
+      p, jobs, [] { return std::make_unique<Planner>(); }, 1);
+  const auto two = evaluate_jobs(
+      p, jobs, [] { return std::make_unique<Planner>(); }, 2);
   ASSERT_EQ(one.size(), two.size());
   for (std::size_t i = 0; i < one.size(); ++i) EXPECT_EQ(one[i].makespans, two[i].makespans);
 }

@@ -2,10 +2,9 @@
 /// @file The work cell's numbers (workcell.md), every one a parameter with the spec's default.
 
 #include <cstddef>
+#include <nlohmann/json_fwd.hpp>
 #include <stdexcept>
 #include <string>
-
-#include <nlohmann/json_fwd.hpp>
 
 namespace hbeam::sim {
 

@@ -19,19 +19,27 @@ struct TrackRange {
   double min = 0.0;  ///< Lowest y.
   double max = 0.0;  ///< Highest y.
   /// True when y lies in the range (with kTolerance).
-  [[nodiscard]] bool contains(double y) const noexcept { return y >= min - kTolerance && y <= max + kTolerance; }
+  [[nodiscard]] bool contains(double y) const noexcept {
+    return y >= min - kTolerance && y <= max + kTolerance;
+  }
 };
 
 /// The beam side (0 left, 1 right) of welder `agent` (1..4).
-[[nodiscard]] constexpr int welder_side(std::size_t agent) noexcept { return agent <= kW2 ? 0 : 1; }
+[[nodiscard]] constexpr int welder_side(std::size_t agent) noexcept {
+  return agent <= kW2 ? 0 : 1;
+}
 /// True for the high welder of a track (W2, W4).
-[[nodiscard]] constexpr bool is_high_welder(std::size_t agent) noexcept { return agent == kW2 || agent == kW4; }
+[[nodiscard]] constexpr bool is_high_welder(std::size_t agent) noexcept {
+  return agent == kW2 || agent == kW4;
+}
 /// The other welder on the same track.
 [[nodiscard]] constexpr std::size_t track_mate(std::size_t agent) noexcept {
   return is_high_welder(agent) ? agent - 1 : agent + 1;
 }
 /// The low welder of a side (W1 or W3).
-[[nodiscard]] constexpr std::size_t low_welder(int side) noexcept { return side == 0 ? kW1 : kW3; }
+[[nodiscard]] constexpr std::size_t low_welder(int side) noexcept {
+  return side == 0 ? kW1 : kW3;
+}
 
 /// The range agent's base may occupy: G [0, L]; low welders [0, L - d_safe]; high [d_safe, L].
 [[nodiscard]] TrackRange track_range(const CellParams& params, std::size_t agent) noexcept;

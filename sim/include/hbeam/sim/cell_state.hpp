@@ -45,19 +45,19 @@ enum class PlateStatus : std::uint8_t { kPending, kInProgress, kDone };
 
 /// Everything that changes during an episode.
 struct CellState {
-  int step = 0;                                     ///< Timesteps taken so far.
-  std::array<double, kAgentCount> y{};              ///< Base positions, indexed by AgentIndex.
+  int step = 0;                                          ///< Timesteps taken so far.
+  std::array<double, kAgentCount> y{};                   ///< Base positions, indexed by AgentIndex.
   GripperPhase gripper_phase = GripperPhase::kGripping;  ///< G's phase.
-  int phase_steps = 0;                              ///< Steps spent in G's current timed phase.
+  int phase_steps = 0;                                   ///< Steps spent in G's current timed phase.
   std::array<WelderPhase, kWelderCount> welder_phase{};  ///< Welder phases, W1..W4.
-  int coop_plate = -1;                              ///< Plate being riveted and welded, or -1.
-  int coop_welder = -1;                             ///< Agent index of the welding welder, or -1.
-  std::array<PlateStatus, kMaxPlates> plates{};     ///< Plate progress, indexed like the job.
-  int plates_done = 0;                              ///< Plates finished.
-  int wait_steps = 0;                               ///< Robot waiting time so far (spec definition).
-  bool collided = false;                            ///< A collision ended the episode.
-  bool timed_out = false;                           ///< The step limit ended the episode.
-  bool done = false;                                ///< The episode is over.
+  int coop_plate = -1;                                   ///< Plate being riveted and welded, or -1.
+  int coop_welder = -1;                                  ///< Agent index of the welding welder, or -1.
+  std::array<PlateStatus, kMaxPlates> plates{};          ///< Plate progress, indexed like the job.
+  int plates_done = 0;                                   ///< Plates finished.
+  int wait_steps = 0;                                    ///< Robot waiting time so far (spec definition).
+  bool collided = false;                                 ///< A collision ended the episode.
+  bool timed_out = false;                                ///< The step limit ended the episode.
+  bool done = false;                                     ///< The episode is over.
 
   /// The welder phase of agent index `agent` (1..4).
   [[nodiscard]] WelderPhase welder(std::size_t agent) const noexcept { return welder_phase[agent - 1]; }

@@ -31,7 +31,8 @@ class Controller {
 namespace hbeam::sim {
 
 /// The action that moves agent from y towards target as far as one step allows.
-[[nodiscard]] double action_towards(const CellParams& params, std::size_t agent, double y, double target) noexcept;
+[[nodiscard]] double action_towards(const CellParams& params, std::size_t agent, double y,
+                                    double target) noexcept;
 
 /// Adjusts welder actions so that no track's separation falls under d_safe after the step, counting
 /// the snap to a pending plate a welder may make on arrival. On each side the welder named in

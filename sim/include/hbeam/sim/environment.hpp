@@ -20,14 +20,14 @@ struct StepResult {
 
 /// Outcome of an episode.
 struct EpisodeResult {
-  bool success = false;        ///< All plates done and all robots home within the step limit.
-  bool collision = false;      ///< Ended by a collision of track mates.
-  bool timeout = false;        ///< Ended by the step limit.
-  int makespan_steps = 0;      ///< Step at which the last robot was home (steps taken if failed).
-  double makespan_seconds = 0; ///< makespan_steps * dt.
-  int lb_steps = 0;            ///< The job's lower bound.
-  int wait_steps = 0;          ///< Robot waiting time (spec definition).
-  int plates_done = 0;         ///< Plates finished.
+  bool success = false;         ///< All plates done and all robots home within the step limit.
+  bool collision = false;       ///< Ended by a collision of track mates.
+  bool timeout = false;         ///< Ended by the step limit.
+  int makespan_steps = 0;       ///< Step at which the last robot was home (steps taken if failed).
+  double makespan_seconds = 0;  ///< makespan_steps * dt.
+  int lb_steps = 0;             ///< The job's lower bound.
+  int wait_steps = 0;           ///< Robot waiting time (spec definition).
+  int plates_done = 0;          ///< Plates finished.
 };
 
 /// The environment: steps a CellState by the cell's rules. Copying it is cheap and allocation-free,

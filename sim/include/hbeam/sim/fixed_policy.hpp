@@ -14,7 +14,8 @@ class FixedPolicy final : public Controller {
   /// Forgets the current target and call.
   void reset(const CellParams& params, const Job& job, const CellState& state) override;
   /// G to the nearest pending plate; on arrival the nearest free welder there; its mate yields.
-  void decide(const CellParams& params, const Job& job, const CellState& state, Actions& actions) noexcept override;
+  void decide(const CellParams& params, const Job& job, const CellState& state,
+              Actions& actions) noexcept override;
 
  private:
   int target_plate_ = -1;

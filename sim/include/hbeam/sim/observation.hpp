@@ -16,7 +16,7 @@ inline constexpr int kObservationLayoutVersion = 1;
 
 /// Nearest pending plates G sees per beam.
 inline constexpr std::size_t kGripperPlateSlots = 5;
-/// Nearest pending plates a welder sees on its own beam.
+/// Lowest pending plates a welder sees on its own beam.
 inline constexpr std::size_t kWelderPlateSlots = 6;
 /// Pending plates per beam in the global state, sorted by y.
 inline constexpr std::size_t kGlobalPlateSlots = 16;
@@ -24,7 +24,7 @@ inline constexpr std::size_t kGlobalPlateSlots = 16;
 /// G: own y, carrying, cooperating, returning-or-gripping, phase progress, the four welders' y,
 /// pending count, then per beam the nearest pending plates as (offset from G, present).
 inline constexpr std::size_t kGripperObservationSize = 10 + 2 * 2 * kGripperPlateSlots;
-/// Welder: own y, cooperating, progress, mate's y, G's y, G's offset, pending on own beam, nearest
+/// Welder: own y, cooperating, progress, mate's y, G's y, G's offset, pending on own beam, the lowest
 /// pending plates on own beam as (offset from self, offset from G, present), identity one-hot.
 /// It does not see whether G holds a plate: that is for the recurrent network to infer.
 inline constexpr std::size_t kWelderObservationSize = 7 + 3 * kWelderPlateSlots + kWelderCount;

@@ -33,7 +33,8 @@ class PlanExecutor {
   /// True when the state no longer follows the plan (a plate served out of order).
   [[nodiscard]] bool diverged(const Job& job, const CellState& state) const noexcept;
   /// Actions that carry out the plan from state.
-  void decide(const CellParams& params, const Job& job, const CellState& state, Actions& actions) const noexcept;
+  void decide(const CellParams& params, const Job& job, const CellState& state,
+              Actions& actions) const noexcept;
 
  private:
   Plan plan_;
@@ -54,7 +55,8 @@ class Planner final : public Controller {
   /// Plans the job from state.
   void reset(const CellParams& params, const Job& job, const CellState& state) override;
   /// Follows the plan; replans (bounded search) when the state has left it.
-  void decide(const CellParams& params, const Job& job, const CellState& state, Actions& actions) noexcept override;
+  void decide(const CellParams& params, const Job& job, const CellState& state,
+              Actions& actions) noexcept override;
 
   /// Searches a plan for the rest of the job from state; returns it and its simulated makespan.
   [[nodiscard]] Plan search(const CellParams& params, const Job& job, const CellState& state,
