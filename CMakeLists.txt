@@ -16,6 +16,7 @@ option(HBEAM_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
 option(HBEAM_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(HBEAM_BUILD_BENCHMARKS "Build the benchmark programs" ON)
 option(HBEAM_BUILD_FUZZERS "Build the libFuzzer harnesses (needs clang)" OFF)
+option(HBEAM_AVX2 "Build for x86-64-v3 (AVX2 and FMA), which Eigen uses for the networks" ON)
 set(HBEAM_SANITIZE "" CACHE STRING "Sanitizers to build with: empty, address;undefined, or thread")
 
 include(cmake/HbeamOptions.cmake)

@@ -7,6 +7,11 @@ target_compile_options(hbeam_options INTERFACE
   -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wsign-conversion
   -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual -Wnull-dereference
   -Wdouble-promotion -Wimplicit-fallthrough)
+# Every target links this, so all translation units agree on the instruction set (Eigen's
+# vectorised types must not differ between them).
+if(HBEAM_AVX2)
+  target_compile_options(hbeam_options INTERFACE -march=x86-64-v3)
+endif()
 if(HBEAM_WERROR)
   target_compile_options(hbeam_options INTERFACE -Werror)
 endif()

@@ -199,7 +199,12 @@ StepResult Environment::rewards() const noexcept {
   const auto unfinished = static_cast<double>(job_.size()) - static_cast<double>(state_.plates_done);
   double team = -r.step_penalty - r.unfinished_plate_penalty * unfinished;
   for (double reward : out.rewards) team += reward;
-  if (state_.collided) team -= r.collision_penalty;
+  if (state_.collided) {
+    // A crash ends the episode, so it is charged what the rest of it up to the limit would have cost
+    // as well: ending an episode by colliding is never cheaper than running out of time.
+    const double remaining = static_cast<double>(params_.max_steps - state_.step);
+    team -= r.collision_penalty + remaining * (r.step_penalty + r.unfinished_plate_penalty * unfinished);
+  }
   out.team_reward = team;
   out.done = state_.done;
   return out;

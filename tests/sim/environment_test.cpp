@@ -235,7 +235,10 @@ TEST(Environment, TrackMatesCloserThanSafeSeparationCollide) {
   EXPECT_TRUE(env.result().collision);
   EXPECT_FALSE(env.result().success);
   EXPECT_TRUE(last.done);
-  EXPECT_LT(last.team_reward, -10.0);  // The collision penalty.
+  // The collision penalty, 10, plus the rest of the episode's step and plate penalties:
+  // (2500 - 12) * (0.1 + 0.01 * 1) = 273.68.
+  EXPECT_LT(last.team_reward, -283.68 + 0.2);
+  EXPECT_GT(last.team_reward, -283.68 - 0.2);
 }
 
 TEST(Environment, SeparationOfExactlySafeIsNoCollision) {

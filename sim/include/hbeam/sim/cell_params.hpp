@@ -25,7 +25,7 @@ struct RewardParams {
   double cooperation_bonus = 0.05;         ///< Welder: bonus per step spent riveting/welding.
   double step_penalty = 0.1;               ///< Team: subtracted every step.
   double unfinished_plate_penalty = 0.01;  ///< Team: subtracted per unfinished plate every step.
-  double collision_penalty = 10.0;         ///< Team: subtracted once on a collision (episode ends).
+  double collision_penalty = 10.0;         ///< Team: on a collision, plus the rest of the episode's penalties.
 };
 
 /// Geometry, timing and rules of the cell; defaults are workcell.md's.
