@@ -7,3 +7,13 @@ if(HBEAM_BUILD_BENCHMARKS)
   add_executable(hbeam-bench-sim bench/sim_benchmark.cpp)
   target_link_libraries(hbeam-bench-sim PRIVATE hbeam::sim benchmark::benchmark hbeam::options)
 endif()
+
+add_executable(hbeam-station hbeam_station_main.cpp)
+target_link_libraries(hbeam-station PRIVATE hbeam::station spdlog::spdlog hbeam::options)
+
+if(HBEAM_BUILD_BENCHMARKS)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus)
+  add_executable(hbeam-bench-rtt bench_rtt.cpp)
+  target_link_libraries(hbeam-bench-rtt PRIVATE hbeam::station spdlog::spdlog PkgConfig::LIBMODBUS hbeam::options)
+endif()
