@@ -1,6 +1,6 @@
 # Client programs: each uses the modules' public headers only.
 add_executable(hbeam-eval hbeam_eval_main.cpp)
-target_link_libraries(hbeam-eval PRIVATE hbeam::sim hbeam::options)
+target_link_libraries(hbeam-eval PRIVATE hbeam::policy hbeam::sim hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
@@ -8,12 +8,17 @@ if(HBEAM_BUILD_BENCHMARKS)
   target_link_libraries(hbeam-bench-sim PRIVATE hbeam::sim benchmark::benchmark hbeam::options)
 endif()
 
+add_executable(hbeam-train hbeam_train_main.cpp)
+target_link_libraries(hbeam-train PRIVATE hbeam::policy hbeam::options)
+
 add_executable(hbeam-station hbeam_station_main.cpp)
 target_link_libraries(hbeam-station PRIVATE hbeam::station spdlog::spdlog hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
   find_package(PkgConfig REQUIRED)
   pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus)
-  add_executable(hbeam-bench-rtt bench_rtt.cpp)
-  target_link_libraries(hbeam-bench-rtt PRIVATE hbeam::station spdlog::spdlog PkgConfig::LIBMODBUS hbeam::options)
+  add_executable(hbeam-bench hbeam_bench_main.cpp bench_rtt.cpp)
+  target_compile_definitions(hbeam-bench PRIVATE HBEAM_BENCH_NO_MAIN)
+  target_link_libraries(hbeam-bench PRIVATE hbeam::policy hbeam::station spdlog::spdlog PkgConfig::LIBMODBUS
+                                            hbeam::options)
 endif()

@@ -12,6 +12,7 @@
 #include <thread>
 #include <vector>
 
+#include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/fixed_policy.hpp"
 #include "hbeam/sim/planner.hpp"
@@ -113,7 +114,12 @@ hbeam::sim::ControllerFactory make_factory(const std::string& policy) {
   if (policy == "planner") return [] { return std::make_unique<hbeam::sim::Planner>(); };
   if (!std::filesystem::exists(policy))
     fail("--policy '" + policy + "' is neither fixed, planner nor a model file");
-  fail("--policy '" + policy + "': learned model files are not supported by this build yet");
+  // Load (and fully check) once here, so that a bad file is one clear error; each thread then gets
+  // its own controller built from the checked model.
+  const auto model = std::make_shared<hbeam::policy::Model>(hbeam::policy::load_model(policy));
+  const std::string name = hbeam::policy::algorithm_name(*model);
+  (void)hbeam::policy::LearnedController(*model, name);
+  return [model, name] { return std::make_unique<hbeam::policy::LearnedController>(*model, name); };
 }
 
 void print_table(const std::string& policy, const std::vector<GroupStats>& groups) {

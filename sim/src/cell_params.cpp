@@ -86,6 +86,8 @@ void CellParams::validate() const {
           reward.gripper_idle_bonus);
   require_non_negative(reward.welder_distance_weight, "reward.welder_distance_weight");
   require_non_negative(reward.cooperation_bonus, "reward.cooperation_bonus");
+  require_non_negative(reward.separation_weight, "reward.separation_weight");
+  require_positive(reward.separation_margin, "reward.separation_margin");
   require_non_negative(reward.step_penalty, "reward.step_penalty");
   require_non_negative(reward.unfinished_plate_penalty, "reward.unfinished_plate_penalty");
   require_non_negative(reward.collision_penalty, "reward.collision_penalty");
@@ -105,6 +107,8 @@ CellParams CellParams::from_json(const nlohmann::json& json) {
       {"gripper_idle_bonus", number(r.gripper_idle_bonus, "reward.gripper_idle_bonus")},
       {"welder_distance_weight", number(r.welder_distance_weight, "reward.welder_distance_weight")},
       {"cooperation_bonus", number(r.cooperation_bonus, "reward.cooperation_bonus")},
+      {"separation_weight", number(r.separation_weight, "reward.separation_weight")},
+      {"separation_margin", number(r.separation_margin, "reward.separation_margin")},
       {"step_penalty", number(r.step_penalty, "reward.step_penalty")},
       {"unfinished_plate_penalty", number(r.unfinished_plate_penalty, "reward.unfinished_plate_penalty")},
       {"collision_penalty", number(r.collision_penalty, "reward.collision_penalty")},
@@ -160,6 +164,8 @@ nlohmann::json CellParams::to_json() const {
         {"gripper_idle_bonus", reward.gripper_idle_bonus},
         {"welder_distance_weight", reward.welder_distance_weight},
         {"cooperation_bonus", reward.cooperation_bonus},
+        {"separation_weight", reward.separation_weight},
+        {"separation_margin", reward.separation_margin},
         {"step_penalty", reward.step_penalty},
         {"unfinished_plate_penalty", reward.unfinished_plate_penalty},
         {"collision_penalty", reward.collision_penalty}}},

@@ -119,4 +119,16 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
   return safe;
 }
 
+bool shield_actions(const CellParams& params, const Job& job, const CellState& state,
+                    Actions& actions) noexcept {
+  std::array<std::size_t, 2> priority{};
+  for (int side = 0; side < 2; ++side) {
+    const std::size_t low = low_welder(side);
+    const double g = state.y[kGripper];
+    priority[static_cast<std::size_t>(side)] =
+        std::abs(state.y[low + 1] - g) < std::abs(state.y[low] - g) ? low + 1 : low;
+  }
+  return keep_track_separation(params, job, state, actions, priority);
+}
+
 }  // namespace hbeam::sim

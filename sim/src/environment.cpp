@@ -183,18 +183,34 @@ StepResult Environment::rewards() const noexcept {
   const RewardParams& r = params_.reward;
   StepResult out;
   const double inv_length = 1.0 / params_.beam_length;
-  double plate_distance = 0.0;
-  for (std::size_t i = 0; i < job_.size(); ++i) {
-    if (state_.plates[i] != PlateStatus::kDone) plate_distance += std::abs(state_.y[kGripper] - job_[i].y);
+  const double g = state_.y[kGripper];
+  // G: pulled to the nearest unfinished plate while carrying (the paper sums the distances to all of
+  // them, which pulls G to their median, where there may be no plate); a constant while it returns
+  // and grips, the non-cooperative period.
+  if (state_.gripper_phase == GripperPhase::kCarrying) {
+    double nearest = params_.beam_length;
+    for (std::size_t i = 0; i < job_.size(); ++i) {
+      if (state_.plates[i] != PlateStatus::kDone) nearest = std::min(nearest, std::abs(g - job_[i].y));
+    }
+    out.rewards[kGripper] = -r.gripper_distance_weight * nearest * inv_length;
+  } else if (state_.gripper_phase == GripperPhase::kReturning ||
+             state_.gripper_phase == GripperPhase::kGripping) {
+    out.rewards[kGripper] = r.gripper_idle_bonus;
   }
-  const bool non_cooperative =
-      state_.gripper_phase == GripperPhase::kReturning || state_.gripper_phase == GripperPhase::kGripping;
-  out.rewards[kGripper] = -r.gripper_distance_weight * plate_distance * inv_length +
-                          (non_cooperative ? r.gripper_idle_bonus : 0.0);
-  for (std::size_t w = kW1; w <= kW4; ++w) {
-    const bool welding = state_.welder(w) == WelderPhase::kCooperating;
-    out.rewards[w] = -r.welder_distance_weight * std::abs(state_.y[w] - state_.y[kGripper]) * inv_length +
-                     (welding ? r.cooperation_bonus : 0.0);
+  // Welders: the one of each track nearer G is pulled to it (pulling both would pull them into each
+  // other); both are pushed apart near d_safe; welding earns the cooperation bonus.
+  for (int side = 0; side < 2; ++side) {
+    const std::size_t low = low_welder(side);
+    const std::size_t high = low + 1;
+    const std::size_t nearer = std::abs(state_.y[high] - g) < std::abs(state_.y[low] - g) ? high : low;
+    const double shortfall =
+        std::max(0.0, params_.safe_separation + r.separation_margin - track_separation(state_, side));
+    for (std::size_t w = low; w <= high; ++w) {
+      const bool welding = state_.welder(w) == WelderPhase::kCooperating;
+      out.rewards[w] =
+          (w == nearer ? -r.welder_distance_weight * std::abs(state_.y[w] - g) * inv_length : 0.0) -
+          r.separation_weight * shortfall / r.separation_margin + (welding ? r.cooperation_bonus : 0.0);
+    }
   }
   const auto unfinished = static_cast<double>(job_.size()) - static_cast<double>(state_.plates_done);
   double team = -r.step_penalty - r.unfinished_plate_penalty * unfinished;

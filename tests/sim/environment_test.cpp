@@ -235,10 +235,11 @@ TEST(Environment, TrackMatesCloserThanSafeSeparationCollide) {
   EXPECT_TRUE(env.result().collision);
   EXPECT_FALSE(env.result().success);
   EXPECT_TRUE(last.done);
-  // The collision penalty, 10, plus the rest of the episode's step and plate penalties:
-  // (2500 - 12) * (0.1 + 0.01 * 1) = 273.68.
-  EXPECT_LT(last.team_reward, -283.68 + 0.2);
-  EXPECT_GT(last.team_reward, -283.68 - 0.2);
+  // The collision penalty, 10, plus the rest of the episode's step and plate penalties,
+  // (2500 - 12) * (0.1 + 0.01 * 1) = 273.68, plus this step's: G carrying at 0, 4 m from the plate
+  // (-0.05), W1 at 3.6 pulled to G (-0.009), both mates 0.7 m short of 1.5 m (-0.07 each), the step
+  // (-0.1) and the plate (-0.01): -283.989.
+  EXPECT_NEAR(last.team_reward, -283.989, 1e-9);
 }
 
 TEST(Environment, SeparationOfExactlySafeIsNoCollision) {
@@ -264,16 +265,49 @@ TEST(Environment, TimesOutAtTheStepLimit) {
 }
 
 TEST(Environment, TeamRewardOfTheFirstStep) {
-  // One plate at y = 2.0. Step 1: G grips (idle bonus 0.05) at distance 2 from the plate
-  // (-0.05 * 2 / 8 = -0.0125); W1 and W3 at G's y (0); W2 and W4 8 m away (-0.02 each).
-  // Team: 0.0375 - 0.04 - 0.1 (step) - 0.01 * 1 (unfinished) = -0.1125.
+  // One plate at y = 2.0. Step 1: G grips (idle bonus 0.05). W1 and W3 are nearer G on their
+  // tracks, and at G's y: 0. W2 and W4 are not pulled. Separations are 8 m: no push.
+  // Team: 0.05 - 0.1 (step) - 0.01 * 1 (unfinished) = -0.06.
   Environment env;
   env.reset(make_job({{0, 2.0}}));
   const StepResult r = env.step(Actions{});
-  EXPECT_NEAR(r.rewards[kGripper], 0.0375, 1e-12);
+  EXPECT_NEAR(r.rewards[kGripper], 0.05, 1e-12);
   EXPECT_NEAR(r.rewards[kW1], 0.0, 1e-12);
-  EXPECT_NEAR(r.rewards[kW2], -0.02, 1e-12);
-  EXPECT_NEAR(r.team_reward, -0.1125, 1e-12);
+  EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-12);
+  EXPECT_NEAR(r.team_reward, -0.06, 1e-12);
+}
+
+TEST(Environment, ShapedRewardsWhileCarrying) {
+  // Plates at 2.0 (left) and 5.0 (right). After the grip G moves to 0.2 (step 11): nearest plate
+  // 1.8 m away: -0.1 * 1.8 / 8 = -0.0225. W1 moved up 0.3 a step to 3.3 (11 steps): nearer G than
+  // W2 (8.0), pulled: -0.02 * 3.1 / 8 = -0.00775. W3/W4 (0 and 8): W3 at 0.2 from G: -0.0005.
+  // Separation of W1-W2 is 4.7: no push.
+  Environment env;
+  env.reset(make_job({{0, 2.0}, {1, 5.0}}));
+  StepResult r;
+  for (int i = 0; i < 10; ++i) r = env.step(Actions{0, 1, 0, 0, 0});
+  r = env.step(Actions{1, 1, 0, 0, 0});
+  EXPECT_NEAR(r.rewards[kGripper], -0.0225, 1e-12);
+  EXPECT_NEAR(r.rewards[kW1], -0.00775, 1e-12);
+  EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kW3], -0.0005, 1e-12);
+  // Team: sum - 0.1 - 0.01 * 2.
+  EXPECT_NEAR(r.team_reward, -0.0225 - 0.00775 - 0.0005 - 0.12, 1e-12);
+}
+
+TEST(Environment, MatesArePushedApartNearSafeSeparation) {
+  // W2 comes down to 1.25 m above W1 (at 0): 0.25 m short of d_safe + margin = 1.5 m, so both get
+  // -0.05 * 0.25 / 0.5 = -0.025 (W1 also is nearer G, at G's y: no pull).
+  Environment env;
+  env.reset(make_job({{0, 6.0}}));
+  StepResult r;
+  for (int i = 0; i < 22; ++i) r = env.step(Actions{0, 0, -1, 0, 0});  // 8 - 6.6 = 1.4 ...
+  r = env.step(Actions{0, 0, 0.5, 0, 0});                              // ... + 0.15 = 1.55.
+  EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-9);
+  r = env.step(Actions{0, 0, -1, 0, 0});  // 1.25.
+  EXPECT_NEAR(env.state().y[kW2], 1.25, 1e-9);
+  EXPECT_NEAR(r.rewards[kW1], -0.025, 1e-9);
+  EXPECT_NEAR(r.rewards[kW2], -0.025, 1e-9);
 }
 
 TEST(Environment, CooperationBonusWhileWelding) {
@@ -281,10 +315,10 @@ TEST(Environment, CooperationBonusWhileWelding) {
   env.reset(make_job({{0, 0.05}}));
   StepResult r;
   for (int i = 0; i < 11; ++i) r = env.step(Actions{});
-  // Step 11: welding at 0.05; G, W1 at 0.05; W3 at 0 (0.05 from G). W1: +0.05 bonus.
+  // Step 11: welding at 0.05; G, W1 at 0.05; W3 at 0 (0.05 from G, nearer than W4). W1: +0.05 bonus.
   EXPECT_NEAR(r.rewards[kW1], 0.05, 1e-12);
   EXPECT_NEAR(r.rewards[kW3], -0.02 * 0.05 / 8.0, 1e-12);
-  EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);  // At the plate, cooperating: no idle bonus.
+  EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);  // Cooperating: neither pulled nor idle.
 }
 
 TEST(Environment, RestoreContinuesExactlyAsBefore) {

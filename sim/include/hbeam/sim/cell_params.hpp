@@ -19,10 +19,12 @@ class ConfigError : public std::runtime_error {
 
 /// Shaped-reward constants of the paper's section 4.4 (the paper gives none; these are ours).
 struct RewardParams {
-  double gripper_distance_weight = 0.05;   ///< G: -w * sum over pending plates |y_G - y_p| / L.
-  double gripper_idle_bonus = 0.05;        ///< G: constant added while returning home and gripping.
-  double welder_distance_weight = 0.02;    ///< Welder: -w * |y_W - y_G| / L.
+  double gripper_distance_weight = 0.1;    ///< G carrying: -w * |y_G - nearest unfinished plate| / L.
+  double gripper_idle_bonus = 0.05;        ///< G: constant while returning home and gripping.
+  double welder_distance_weight = 0.02;    ///< The welder of a track nearer G: -w * |y_W - y_G| / L.
   double cooperation_bonus = 0.05;         ///< Welder: bonus per step spent riveting/welding.
+  double separation_weight = 0.05;         ///< Both mates: -w * (shortfall below d_safe + margin) / margin.
+  double separation_margin = 0.5;          ///< Metres above d_safe where the separation term starts.
   double step_penalty = 0.1;               ///< Team: subtracted every step.
   double unfinished_plate_penalty = 0.01;  ///< Team: subtracted per unfinished plate every step.
   double collision_penalty = 10.0;         ///< Team: on a collision, plus the rest of the episode's penalties.

@@ -1,0 +1,96 @@
+#pragma once
+/// @file rMAPPO (and MAPPO) training on the work cell environment: parallel rollouts, GAE on
+/// denormalised values, masked clipped PPO on recurrent chunks, RMSprop or Adam, linear lr decay.
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hbeam/policy/model_file.hpp"
+#include "hbeam/sim/cell_params.hpp"
+#include "hbeam/sim/evaluation.hpp"
+
+namespace hbeam::policy {
+
+/// Every training setting, with the defaults the shipped models use.
+struct TrainerConfig {
+  bool recurrent = true;           ///< rMAPPO (GRU) or MAPPO (an MLP layer in its place).
+  std::size_t min_plates = 6;      ///< Training jobs have min_plates..max_plates plates.
+  std::size_t max_plates = 10;     ///< See min_plates.
+  std::uint64_t seed = 1;          ///< Seeds weights, jobs and action noise.
+  int envs = 16;                   ///< Environments stepped in parallel.
+  int rollout_steps = 200;         ///< Steps per environment per iteration (a multiple of chunk_length).
+  int chunk_length = 10;           ///< Recurrent training chunk (data chunk length).
+  int ppo_epochs = 5;              ///< Passes over each rollout.
+  int mini_batches = 2;            ///< Mini-batches per pass.
+  double clip_eps = 0.2;           ///< PPO clip epsilon (policy and value).
+  double gamma = 0.995;            ///< Discount.
+  double gae_lambda = 0.95;        ///< GAE lambda.
+  double entropy_coef = 0.005;     ///< Entropy bonus.
+  double max_grad_norm = 10.0;     ///< Global gradient-norm clip per network.
+  double actor_lr = 5e-4;          ///< Initial actor learning rate.
+  double critic_lr = 5e-4;         ///< Initial critic learning rate.
+  double final_lr_fraction = 0.1;  ///< Learning rates decay linearly to this fraction.
+  bool adam = false;               ///< Adam instead of RMSprop.
+  bool value_norm = true;          ///< Normalise value targets (ValueNorm).
+  int hidden = 64;                 ///< Width of every hidden layer and the GRU.
+  double log_std_init = -1.0;      ///< Initial log std of the actions (std 0.37).
+  std::int64_t total_steps = 2'000'000;  ///< Environment steps to train for.
+  unsigned threads = 2;                  ///< Worker threads for rollouts and updates (1: deterministic).
+  int eval_every = 10;                   ///< Iterations between evaluations of the mean policy (0: never).
+  std::size_t eval_jobs = 10;            ///< Validation jobs per plate count.
+
+  /// Throws std::invalid_argument naming a bad value.
+  void validate() const;
+};
+
+/// What one iteration did.
+struct IterationStats {
+  int iteration = 0;                 ///< 1-based.
+  std::int64_t env_steps = 0;        ///< Environment steps so far.
+  int episodes = 0;                  ///< Episodes that ended in this iteration.
+  double mean_episode_reward = 0;    ///< Mean team return of those episodes (NaN if none).
+  double success_rate = 0;           ///< Of those episodes.
+  double makespan_over_lb = 0;       ///< Sum of makespans over sum of LBs of those (cap for failed).
+  double policy_loss = 0;            ///< Mean over mini-batches, both actors.
+  double value_loss = 0;             ///< Mean over mini-batches.
+  double entropy = 0;                ///< Policy entropy.
+  double approx_kl = 0;              ///< Mean approximate KL.
+  double clip_fraction = 0;          ///< Mean clipped fraction.
+  double grad_norm = 0;              ///< Mean pre-clip actor gradient norm.
+  double actor_lr = 0;               ///< Learning rate used.
+  double steps_per_second = 0;       ///< Environment steps per wall second this iteration.
+  bool evaluated = false;            ///< Whether the mean policy was evaluated after it.
+  double eval_makespan_over_lb = 0;  ///< Validation makespan over LB (mean policy).
+  double eval_success_rate = 0;      ///< Validation success rate.
+};
+
+/// The trainer. Owns the networks, the environments and the optimisers.
+class MappoTrainer {
+ public:
+  /// Builds networks and environments; throws on a bad configuration.
+  MappoTrainer(const TrainerConfig& config, const sim::CellParams& params);
+  ~MappoTrainer();
+  MappoTrainer(const MappoTrainer&) = delete;
+  MappoTrainer& operator=(const MappoTrainer&) = delete;
+
+  /// One iteration: collect rollouts, update, maybe evaluate.
+  IterationStats iterate();
+  /// True once total_steps environment steps have been taken.
+  [[nodiscard]] bool finished() const noexcept;
+  /// Iterations in the whole run.
+  [[nodiscard]] int total_iterations() const noexcept;
+  /// The current networks as a model (actors "gripper" and "welder", and the critic).
+  [[nodiscard]] Model model() const;
+  /// The model with the best validation result so far (the current one if never evaluated).
+  [[nodiscard]] const Model& best_model() const noexcept;
+  /// Validation of the mean policy of a model on the trainer's validation jobs.
+  [[nodiscard]] std::vector<sim::GroupStats> validate(const Model& model) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace hbeam::policy

@@ -1,0 +1,675 @@
+#include "hbeam/policy/mappo_trainer.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <optional>
+#include <stdexcept>
+#include <thread>
+
+#include "hbeam/policy/advantage.hpp"
+#include "hbeam/policy/learned_controller.hpp"
+#include "hbeam/policy/losses.hpp"
+#include "hbeam/policy/networks.hpp"
+#include "hbeam/policy/optimizers.hpp"
+#include "hbeam/policy/rng.hpp"
+#include "hbeam/policy/value_norm.hpp"
+#include "hbeam/sim/controller.hpp"
+#include "hbeam/sim/environment.hpp"
+#include "hbeam/sim/job_generator.hpp"
+#include "hbeam/sim/observation.hpp"
+
+namespace hbeam::policy {
+namespace {
+
+using Matf = Mat<float>;
+using Vecf = Vec<float>;
+
+constexpr Index kAgents = static_cast<Index>(sim::kAgentCount);
+constexpr Index kWelders = static_cast<Index>(sim::kWelderCount);
+constexpr Index kObsG = static_cast<Index>(sim::kGripperObservationSize);
+constexpr Index kObsW = static_cast<Index>(sim::kWelderObservationSize);
+constexpr Index kState = static_cast<Index>(sim::kGlobalStateSize);
+
+// Runs fn(0..n-1) on up to `threads` threads; fn(i) for different i must not share state.
+template <typename Fn>
+void parallel_for(unsigned threads, Index n, Fn fn) {
+  if (threads <= 1 || n <= 1) {
+    for (Index i = 0; i < n; ++i) fn(i);
+    return;
+  }
+  std::vector<std::thread> pool;
+  const Index workers = std::min<Index>(static_cast<Index>(threads), n);
+  for (Index w = 1; w < workers; ++w) {
+    pool.emplace_back([&, w] {
+      for (Index i = w; i < n; i += workers) fn(i);
+    });
+  }
+  for (Index i = 0; i < n; i += workers) fn(i);
+  for (auto& t : pool) t.join();
+}
+
+TrunkConfig trunk_config(const TrainerConfig& c, Index input_dim) {
+  TrunkConfig t;
+  t.input_dim = input_dim;
+  t.hidden = {c.hidden, c.hidden};
+  t.recurrent = c.recurrent;
+  t.rnn_hidden = c.hidden;
+  return t;
+}
+
+ActorConfig actor_config(const TrainerConfig& c, Index input_dim) {
+  ActorConfig a;
+  a.trunk = trunk_config(c, input_dim);
+  a.action_dim = 1;
+  a.log_std_init = c.log_std_init;
+  return a;
+}
+
+CriticConfig critic_config(const TrainerConfig& c) {
+  CriticConfig k;
+  k.trunk = trunk_config(c, kState);
+  k.value_count = kAgents;
+  return k;
+}
+
+template <typename Net>
+void copy_network(const Net& from, Net& to) {
+  std::copy(from.parameters().begin(), from.parameters().end(), to.parameters().begin());
+  to.set_input_stats(from.input_stats());
+}
+
+// RMSprop or Adam behind one face.
+class Optimizer {
+ public:
+  Optimizer(std::size_t size, const TrainerConfig& c, double lr) {
+    if (c.adam) {
+      AdamConfig a;
+      a.lr = lr;
+      a.eps = 1e-5;
+      adam_.emplace(size, a);
+    } else {
+      RmsPropConfig r;
+      r.lr = lr;
+      rms_.emplace(size, r);
+    }
+  }
+  void set_lr(double lr) {
+    if (adam_) adam_->set_lr(lr);
+    if (rms_) rms_->set_lr(lr);
+  }
+  void step(std::span<float> params, std::span<const float> grads) {
+    if (adam_) adam_->step(params, grads);
+    if (rms_) rms_->step(params, grads);
+  }
+
+ private:
+  std::optional<Adam<float>> adam_;
+  std::optional<RmsProp<float>> rms_;
+};
+
+struct EpisodeRecord {
+  bool success = false;
+  int makespan = 0;
+  int lb = 0;
+  double reward = 0.0;
+};
+
+// One environment with its noise, its job stream and the bookkeeping of its current episode.
+struct EnvSlot {
+  sim::Environment env;
+  Rng rng;
+  double episode_reward = 0.0;
+  bool episode_start = true;
+  EnvSlot(const sim::CellParams& params, std::uint64_t seed) : env(params), rng(seed) {}
+};
+
+// Networks a rollout worker evaluates; copies of the trained ones.
+struct WorkerNets {
+  Actor<float> gripper;
+  Actor<float> welder;
+  Critic<float> critic;
+};
+
+// Statistics of one network's update over a mini-batch.
+struct UpdateStats {
+  double policy_loss = 0.0;
+  double entropy = 0.0;
+  double approx_kl = 0.0;
+  double clip_fraction = 0.0;
+  double grad_norm = 0.0;
+  double value_loss = 0.0;
+};
+
+}  // namespace
+
+void TrainerConfig::validate() const {
+  auto fail = [](const std::string& what) { throw std::invalid_argument("trainer: " + what); };
+  if (min_plates < 1 || max_plates < min_plates || max_plates > sim::kMaxPlates)
+    fail("plates must be A-B, 1 <= A <= B <= 32");
+  if (envs < 1 || envs > 1024) fail("envs must be 1..1024");
+  if (chunk_length < 1) fail("chunk_length must be at least 1");
+  if (rollout_steps < chunk_length || rollout_steps % chunk_length != 0) {
+    fail("rollout_steps must be a positive multiple of chunk_length");
+  }
+  if (ppo_epochs < 1 || mini_batches < 1) fail("ppo_epochs and mini_batches must be at least 1");
+  if (!(clip_eps > 0.0 && clip_eps < 1.0)) fail("clip_eps must be in (0, 1)");
+  if (!(gamma > 0.0 && gamma <= 1.0) || !(gae_lambda >= 0.0 && gae_lambda <= 1.0))
+    fail("gamma/gae_lambda out of range");
+  if (!(actor_lr > 0.0) || !(critic_lr > 0.0)) fail("learning rates must be positive");
+  if (!(final_lr_fraction >= 0.0 && final_lr_fraction <= 1.0)) fail("final_lr_fraction must be in [0, 1]");
+  if (!(max_grad_norm > 0.0)) fail("max_grad_norm must be positive");
+  if (!(entropy_coef >= 0.0)) fail("entropy_coef must be non-negative");
+  if (hidden < 1 || hidden > 1024) fail("hidden must be 1..1024");
+  if (total_steps < 1) fail("total_steps must be positive");
+  if (threads < 1) fail("threads must be at least 1");
+  if (eval_every < 0 || eval_jobs < 1) fail("eval_every must be >= 0 and eval_jobs >= 1");
+}
+
+struct MappoTrainer::Impl {
+  TrainerConfig config;
+  sim::CellParams params;
+  Actor<float> gripper;
+  Actor<float> welder;
+  Critic<float> critic;
+  ValueNorm value_norm;
+  Optimizer gripper_opt;
+  Optimizer welder_opt;
+  Optimizer critic_opt;
+  LinearLrSchedule actor_lr;
+  LinearLrSchedule critic_lr;
+  Rng shuffle_rng;
+  std::vector<EnvSlot> envs;
+  std::vector<WorkerNets> workers;
+  std::vector<sim::Job> validation_jobs;
+  Model best;
+  double best_score = std::numeric_limits<double>::infinity();
+  int iteration = 0;
+  std::int64_t env_steps = 0;
+  Index hidden_dim = 0;
+
+  // Hidden states carried across iterations: gripper H x E, welders H x 4E, critic H x E.
+  Matf carry_g, carry_w, carry_c;
+
+  // Rollout buffer, E environments x T steps. Gripper and critic column e*T + t; welder column
+  // (e*4 + w)*T + t. Hidden states are the ones entering the step, before an episode-start reset.
+  Matf obs_g, obs_w, state, h_g, h_w, h_c;
+  Vecf start_g, start_w, act_g, act_w, logp_g, logp_w, reward;
+  std::vector<std::uint8_t> done;
+  Matf values, active, boot;  // 5 x E*T normalised values, masks; 5 x E bootstrap values
+  Matf advantages, returns;   // 5 x E*T
+  std::vector<std::vector<EpisodeRecord>> finished;  // per worker
+
+  Impl(const TrainerConfig& c, const sim::CellParams& p)
+      : config(c),
+        params(p),
+        gripper(actor_config(c, kObsG), sim::derive_seed(c.seed, 1, 0)),
+        welder(actor_config(c, kObsW), sim::derive_seed(c.seed, 2, 0)),
+        critic(critic_config(c), sim::derive_seed(c.seed, 3, 0)),
+        value_norm(ValueNormConfig{}),
+        gripper_opt(gripper.parameters().size(), c, c.actor_lr),
+        welder_opt(welder.parameters().size(), c, c.actor_lr),
+        critic_opt(critic.parameters().size(), c, c.critic_lr),
+        actor_lr(c.actor_lr, c.actor_lr * c.final_lr_fraction,
+                 std::max<std::int64_t>(1, total_iterations_of(c))),
+        critic_lr(c.critic_lr, c.critic_lr * c.final_lr_fraction,
+                  std::max<std::int64_t>(1, total_iterations_of(c))),
+        shuffle_rng(sim::derive_seed(c.seed, 4, 0)) {
+    const auto E = static_cast<Index>(c.envs);
+    const auto T = static_cast<Index>(c.rollout_steps);
+    for (Index e = 0; e < E; ++e) {
+      envs.emplace_back(params, sim::derive_seed(c.seed, 5, static_cast<std::uint64_t>(e)));
+      new_episode(envs.back());
+    }
+    const unsigned worker_count = std::min<unsigned>(c.threads, static_cast<unsigned>(c.envs));
+    for (unsigned w = 0; w < worker_count; ++w) {
+      workers.push_back(WorkerNets{Actor<float>(actor_config(c, kObsG), 0),
+                                   Actor<float>(actor_config(c, kObsW), 0),
+                                   Critic<float>(critic_config(c), 0)});
+    }
+    finished.resize(worker_count);
+    sync_workers();
+    hidden_dim = gripper.hidden_dim();
+    carry_g = Matf::Zero(hidden_dim, E);
+    carry_w = Matf::Zero(hidden_dim, kWelders * E);
+    carry_c = Matf::Zero(critic.trunk().hidden_dim(), E);
+    obs_g.resize(kObsG, E * T);
+    obs_w.resize(kObsW, kWelders * E * T);
+    state.resize(kState, E * T);
+    h_g.resize(hidden_dim, E * T);
+    h_w.resize(hidden_dim, kWelders * E * T);
+    h_c.resize(critic.trunk().hidden_dim(), E * T);
+    start_g.resize(E * T);
+    start_w.resize(kWelders * E * T);
+    act_g.resize(E * T);
+    act_w.resize(kWelders * E * T);
+    logp_g.resize(E * T);
+    logp_w.resize(kWelders * E * T);
+    reward.resize(E * T);
+    done.assign(static_cast<std::size_t>(E * T), 0);
+    values.resize(kAgents, E * T);
+    active.resize(kAgents, E * T);
+    boot.resize(kAgents, E);
+    validation_jobs = sim::standard_jobs(params, c.min_plates, c.max_plates, c.eval_jobs,
+                                         sim::derive_seed(c.seed, 0x7a11d, 0));
+    best = snapshot();
+  }
+
+  static std::int64_t total_iterations_of(const TrainerConfig& c) {
+    const std::int64_t per = static_cast<std::int64_t>(c.envs) * c.rollout_steps;
+    return (c.total_steps + per - 1) / per;
+  }
+
+  void new_episode(EnvSlot& slot) {
+    const std::uint64_t span = config.max_plates - config.min_plates + 1;
+    const std::size_t n = config.min_plates + static_cast<std::size_t>(slot.rng.next_u64() % span);
+    slot.env.reset(sim::generate_job(n, slot.rng.next_u64(), params));
+    slot.episode_reward = 0.0;
+    slot.episode_start = true;
+  }
+
+  void sync_workers() {
+    for (auto& w : workers) {
+      copy_network(gripper, w.gripper);
+      copy_network(welder, w.welder);
+      copy_network(critic, w.critic);
+    }
+  }
+
+  Model snapshot() const {
+    Model m;
+    m.obs_layout_version = static_cast<std::uint32_t>(sim::kObservationLayoutVersion);
+    m.actors.push_back(make_actor_record(kGripperActor, gripper));
+    m.actors.push_back(make_actor_record(kWelderActor, welder));
+    m.critic = make_critic_record(critic, config.value_norm ? &value_norm : nullptr);
+    return m;
+  }
+
+  // Steps environments [e0, e1) for T steps with worker w's networks.
+  void collect(unsigned w, Index e0, Index e1) {
+    WorkerNets& nets = workers[w];
+    const Index B = e1 - e0;
+    const auto T = static_cast<Index>(config.rollout_steps);
+    Matf gobs(kObsG, B), wobs(kObsW, kWelders * B), sobs(kState, B);
+    Vecf gstart(B), wstart(kWelders * B);
+    const float g_std = std::exp(nets.gripper.head().log_std()(0));
+    const float w_std = std::exp(nets.welder.head().log_std()(0));
+    const float g_log_std = nets.gripper.head().log_std()(0);
+    const float w_log_std = nets.welder.head().log_std()(0);
+    const float half_log_2pi = static_cast<float>(0.5 * std::log(2.0 * std::numbers::pi));
+    sim::Actions actions{};
+    for (Index t = 0; t < T; ++t) {
+      for (Index b = 0; b < B; ++b) {
+        const Index e = e0 + b;
+        const EnvSlot& slot = envs[static_cast<std::size_t>(e)];
+        const Index col = e * T + t;
+        slot.env.observe(sim::kGripper, std::span<float>(gobs.col(b).data(), kObsG));
+        slot.env.global_state(std::span<float>(sobs.col(b).data(), kState));
+        for (Index k = 0; k < kWelders; ++k) {
+          slot.env.observe(static_cast<std::size_t>(k + 1),
+                           std::span<float>(wobs.col(b * kWelders + k).data(), kObsW));
+          wstart(b * kWelders + k) = slot.episode_start ? 1.0f : 0.0f;
+        }
+        gstart(b) = slot.episode_start ? 1.0f : 0.0f;
+        obs_g.col(col) = gobs.col(b);
+        state.col(col) = sobs.col(b);
+        start_g(col) = gstart(b);
+        if (hidden_dim > 0) {
+          h_g.col(col) = carry_g.col(e);
+          h_c.col(col) = carry_c.col(e);
+        }
+        for (Index k = 0; k < kWelders; ++k) {
+          const Index wcol = (e * kWelders + k) * T + t;
+          obs_w.col(wcol) = wobs.col(b * kWelders + k);
+          start_w(wcol) = gstart(b);
+          if (hidden_dim > 0) h_w.col(wcol) = carry_w.col(e * kWelders + k);
+        }
+      }
+      const auto& gf = nets.gripper.forward(gobs, carry_g.middleCols(e0, B), gstart, B);
+      const auto& wf =
+          nets.welder.forward(wobs, carry_w.middleCols(e0 * kWelders, kWelders * B), wstart, kWelders * B);
+      const auto& cf = nets.critic.forward(sobs, carry_c.middleCols(e0, B), gstart, B);
+      if (hidden_dim > 0) {
+        carry_g.middleCols(e0, B) = gf.last_hidden;
+        carry_w.middleCols(e0 * kWelders, kWelders * B) = wf.last_hidden;
+        carry_c.middleCols(e0, B) = cf.last_hidden;
+      }
+      for (Index b = 0; b < B; ++b) {
+        const Index e = e0 + b;
+        EnvSlot& slot = envs[static_cast<std::size_t>(e)];
+        const Index col = e * T + t;
+        const auto mask = slot.env.active_mask();
+        for (Index a = 0; a < kAgents; ++a) active(a, col) = mask[static_cast<std::size_t>(a)];
+        values.col(col) = cf.values.col(b);
+        {
+          const float noise = static_cast<float>(slot.rng.normal());
+          const float a = gf.mean(0, b) + g_std * noise;
+          act_g(col) = a;
+          logp_g(col) = -0.5f * noise * noise - g_log_std - half_log_2pi;
+          actions[sim::kGripper] = static_cast<double>(a);
+        }
+        for (Index k = 0; k < kWelders; ++k) {
+          const Index wcol = (e * kWelders + k) * T + t;
+          const float noise = static_cast<float>(slot.rng.normal());
+          const float a = wf.mean(0, b * kWelders + k) + w_std * noise;
+          act_w(wcol) = a;
+          logp_w(wcol) = -0.5f * noise * noise - w_log_std - half_log_2pi;
+          actions[static_cast<std::size_t>(k + 1)] = static_cast<double>(a);
+        }
+        // The environment runs the shielded actions; the policy is judged on what it sampled.
+        (void)sim::shield_actions(params, slot.env.job(), slot.env.state(), actions);
+        const sim::StepResult r = slot.env.step(actions);
+        reward(col) = static_cast<float>(r.team_reward);
+        slot.episode_reward += r.team_reward;
+        slot.episode_start = false;
+        done[static_cast<std::size_t>(col)] = r.done ? 1 : 0;
+        if (r.done) {
+          const sim::EpisodeResult res = slot.env.result();
+          finished[w].push_back({res.success, res.success ? res.makespan_steps : params.max_steps,
+                                 res.lb_steps, slot.episode_reward});
+          new_episode(slot);
+        }
+      }
+    }
+    // Bootstrap values of the states after the last step (the carry stays as it is).
+    for (Index b = 0; b < B; ++b) {
+      const EnvSlot& slot = envs[static_cast<std::size_t>(e0 + b)];
+      slot.env.global_state(std::span<float>(sobs.col(b).data(), kState));
+      gstart(b) = slot.episode_start ? 1.0f : 0.0f;
+    }
+    const auto& cf = nets.critic.forward(sobs, carry_c.middleCols(e0, B), gstart, B);
+    boot.middleCols(e0, B) = cf.values;
+  }
+
+  void compute_advantages() {
+    const auto E = static_cast<Index>(config.envs);
+    const auto T = static_cast<Index>(config.rollout_steps);
+    const Matf v = config.value_norm ? value_norm.denormalize(values) : values;
+    const Matf vb = config.value_norm ? value_norm.denormalize(boot) : boot;
+    advantages.resize(kAgents, E * T);
+    returns.resize(kAgents, E * T);
+    const auto gamma = static_cast<float>(config.gamma);
+    const auto lambda = static_cast<float>(config.gae_lambda);
+    // GAE over each agent's own decisions (advantage.hpp), one environment's T steps at a time.
+    Vecf r_row(T), v_row(T), a_row(T), adv_row(T), ret_row(T);
+    for (Index e = 0; e < E; ++e) {
+      const auto steps = static_cast<std::size_t>(T);
+      const std::span<const std::uint8_t> dones(done.data() + e * T, steps);
+      r_row = reward.segment(e * T, T);
+      for (Index a = 0; a < kAgents; ++a) {
+        v_row = v.row(a).segment(e * T, T).transpose();
+        a_row = active.row(a).segment(e * T, T).transpose();
+        compute_gae({r_row.data(), steps}, {v_row.data(), steps}, dones, {a_row.data(), steps}, vb(a, e),
+                    gamma, lambda, {adv_row.data(), steps}, {ret_row.data(), steps});
+        advantages.row(a).segment(e * T, T) = adv_row.transpose();
+        returns.row(a).segment(e * T, T) = ret_row.transpose();
+      }
+    }
+    // Advantages are normalised over the active samples only (masked steps do not count).
+    double sum = 0.0, sum_sq = 0.0, n = 0.0;
+    for (Index j = 0; j < advantages.cols(); ++j) {
+      for (Index a = 0; a < kAgents; ++a) {
+        if (active(a, j) == 0.0f) continue;
+        const auto x = static_cast<double>(advantages(a, j));
+        sum += x;
+        sum_sq += x * x;
+        n += 1.0;
+      }
+    }
+    const double mean = n > 0 ? sum / n : 0.0;
+    const double sd = n > 1 ? std::sqrt(std::max(sum_sq / n - mean * mean, 0.0)) : 1.0;
+    advantages = ((advantages.array() - static_cast<float>(mean)) / static_cast<float>(sd + 1e-5)).matrix();
+    if (config.value_norm) {
+      value_norm.update(returns, &active);
+      returns = value_norm.normalize(returns);
+    }
+  }
+
+  // One PPO step of an actor on chunks (sequence, chunk index) of its buffer.
+  UpdateStats update_actor(Actor<float>& net, Optimizer& opt, const Matf& obs, const Matf& h,
+                           const Vecf& start, const Vecf& act, const Vecf& logp, bool is_welder,
+                           const std::vector<std::pair<Index, Index>>& chunks) {
+    const auto T = static_cast<Index>(config.rollout_steps);
+    const auto L = static_cast<Index>(config.chunk_length);
+    const auto B = static_cast<Index>(chunks.size());
+    const Index N = L * B;
+    Matf x(obs.rows(), N), h0(h.rows(), B), a(1, N);
+    Vecf st(N), old(N), adv(N), mask(N);
+    for (Index b = 0; b < B; ++b) {
+      const auto [seq, chunk] = chunks[static_cast<std::size_t>(b)];
+      const Index first = seq * T + chunk * L;
+      if (h.rows() > 0) h0.col(b) = h.col(first);
+      const Index agent = is_welder ? 1 + seq % kWelders : 0;
+      const Index env = is_welder ? seq / kWelders : seq;
+      for (Index t = 0; t < L; ++t) {
+        const Index src = first + t;
+        const Index dst = t * B + b;
+        const Index env_col = env * T + chunk * L + t;
+        x.col(dst) = obs.col(src);
+        a(0, dst) = act(src);
+        st(dst) = start(src);
+        old(dst) = logp(src);
+        adv(dst) = advantages(agent, env_col);
+        mask(dst) = active(agent, env_col);
+      }
+    }
+    net.zero_grad();
+    (void)net.forward(x, h0, st, B);
+    const Vecf lp = net.log_prob(a);
+    const Vecf entropy = Vecf::Constant(N, net.entropy());
+    const auto loss = ppo_actor_loss<float>(lp, old, adv, entropy, mask, static_cast<float>(config.clip_eps),
+                                            static_cast<float>(config.entropy_coef));
+    net.backward(a, loss.d_log_prob, loss.d_entropy);
+    UpdateStats s;
+    s.grad_norm =
+        static_cast<double>(clip_grad_norm<float>(net.gradients(), static_cast<float>(config.max_grad_norm)));
+    opt.step(net.parameters(), net.gradients());
+    s.policy_loss = static_cast<double>(loss.policy_loss);
+    s.entropy = static_cast<double>(loss.entropy);
+    s.approx_kl = static_cast<double>(loss.approx_kl);
+    s.clip_fraction = static_cast<double>(loss.clip_fraction);
+    return s;
+  }
+
+  UpdateStats update_critic(const std::vector<std::pair<Index, Index>>& chunks) {
+    const auto T = static_cast<Index>(config.rollout_steps);
+    const auto L = static_cast<Index>(config.chunk_length);
+    const auto B = static_cast<Index>(chunks.size());
+    const Index N = L * B;
+    Matf x(kState, N), h0(h_c.rows(), B), old(kAgents, N), ret(kAgents, N), mask(kAgents, N);
+    Vecf st(N);
+    for (Index b = 0; b < B; ++b) {
+      const auto [env, chunk] = chunks[static_cast<std::size_t>(b)];
+      const Index first = env * T + chunk * L;
+      if (h_c.rows() > 0) h0.col(b) = h_c.col(first);
+      for (Index t = 0; t < L; ++t) {
+        const Index src = first + t;
+        const Index dst = t * B + b;
+        x.col(dst) = state.col(src);
+        st(dst) = start_g(src);
+        old.col(dst) = values.col(src);
+        ret.col(dst) = returns.col(src);
+        mask.col(dst) = active.col(src);
+      }
+    }
+    critic.zero_grad();
+    const auto& f = critic.forward(x, h0, st, B);
+    ValueLossConfig vc;
+    vc.clip_eps = config.clip_eps;
+    const auto loss = value_loss<float>(f.values, old, ret, mask, vc);
+    critic.backward(loss.d_values);
+    (void)clip_grad_norm<float>(critic.gradients(), static_cast<float>(config.max_grad_norm));
+    critic_opt.step(critic.parameters(), critic.gradients());
+    UpdateStats s;
+    s.value_loss = static_cast<double>(loss.loss);
+    return s;
+  }
+
+  void shuffle(std::vector<std::pair<Index, Index>>& v) {
+    for (std::size_t i = v.size(); i > 1; --i) {
+      const auto j = static_cast<std::size_t>(shuffle_rng.next_u64() % i);
+      std::swap(v[i - 1], v[j]);
+    }
+  }
+
+  static std::vector<std::pair<Index, Index>> part(const std::vector<std::pair<Index, Index>>& v, int m,
+                                                   int parts) {
+    const std::size_t n = v.size();
+    const std::size_t lo = n * static_cast<std::size_t>(m) / static_cast<std::size_t>(parts);
+    const std::size_t hi = n * static_cast<std::size_t>(m + 1) / static_cast<std::size_t>(parts);
+    return {v.begin() + static_cast<std::ptrdiff_t>(lo), v.begin() + static_cast<std::ptrdiff_t>(hi)};
+  }
+
+  std::vector<sim::GroupStats> validate(const Model& model) const {
+    return sim::evaluate_jobs(
+        params, validation_jobs, [&model] { return std::make_unique<LearnedController>(model); },
+        config.threads);
+  }
+
+  IterationStats iterate() {
+    const auto start_time = std::chrono::steady_clock::now();
+    ++iteration;
+    IterationStats stats;
+    stats.iteration = iteration;
+    const auto E = static_cast<Index>(config.envs);
+    const auto T = static_cast<Index>(config.rollout_steps);
+    const auto W = static_cast<Index>(workers.size());
+
+    for (auto& f : finished) f.clear();
+    parallel_for(config.threads, W,
+                 [&](Index w) { collect(static_cast<unsigned>(w), E * w / W, E * (w + 1) / W); });
+    env_steps += E * T;
+    compute_advantages();
+
+    const double lr_a = actor_lr.at(iteration - 1);
+    const double lr_c = critic_lr.at(iteration - 1);
+    gripper_opt.set_lr(lr_a);
+    welder_opt.set_lr(lr_a);
+    critic_opt.set_lr(lr_c);
+    stats.actor_lr = lr_a;
+
+    const Index C = T / static_cast<Index>(config.chunk_length);
+    std::vector<std::pair<Index, Index>> g_chunks, w_chunks, c_chunks;
+    for (Index e = 0; e < E; ++e) {
+      for (Index c = 0; c < C; ++c) {
+        g_chunks.emplace_back(e, c);
+        c_chunks.emplace_back(e, c);
+        for (Index k = 0; k < kWelders; ++k) w_chunks.emplace_back(e * kWelders + k, c);
+      }
+    }
+    double count = 0.0;
+    for (int epoch = 0; epoch < config.ppo_epochs; ++epoch) {
+      shuffle(g_chunks);
+      shuffle(w_chunks);
+      shuffle(c_chunks);
+      for (int m = 0; m < config.mini_batches; ++m) {
+        UpdateStats g, w, c;
+        // The three networks are independent: the welders' (4x the data) on one thread.
+        parallel_for(config.threads, 2, [&](Index job) {
+          if (job == 0) {
+            w = update_actor(welder, welder_opt, obs_w, h_w, start_w, act_w, logp_w, true,
+                             part(w_chunks, m, config.mini_batches));
+          } else {
+            g = update_actor(gripper, gripper_opt, obs_g, h_g, start_g, act_g, logp_g, false,
+                             part(g_chunks, m, config.mini_batches));
+            c = update_critic(part(c_chunks, m, config.mini_batches));
+          }
+        });
+        stats.policy_loss += 0.5 * (g.policy_loss + w.policy_loss);
+        stats.entropy += 0.5 * (g.entropy + w.entropy);
+        stats.approx_kl += 0.5 * (g.approx_kl + w.approx_kl);
+        stats.clip_fraction += 0.5 * (g.clip_fraction + w.clip_fraction);
+        stats.grad_norm += 0.5 * (g.grad_norm + w.grad_norm);
+        stats.value_loss += c.value_loss;
+        count += 1.0;
+      }
+    }
+    stats.policy_loss /= count;
+    stats.entropy /= count;
+    stats.approx_kl /= count;
+    stats.clip_fraction /= count;
+    stats.grad_norm /= count;
+    stats.value_loss /= count;
+
+    // Input statistics move only between iterations, so that old and new log-probs agree.
+    gripper.update_input_stats(obs_g);
+    welder.update_input_stats(obs_w);
+    critic.update_input_stats(state);
+    sync_workers();
+
+    double reward_sum = 0.0, makespan = 0.0, lb = 0.0;
+    int successes = 0;
+    for (const auto& list : finished) {
+      for (const auto& ep : list) {
+        ++stats.episodes;
+        reward_sum += ep.reward;
+        makespan += ep.makespan;
+        lb += ep.lb;
+        successes += ep.success ? 1 : 0;
+      }
+    }
+    stats.mean_episode_reward =
+        stats.episodes > 0 ? reward_sum / stats.episodes : std::numeric_limits<double>::quiet_NaN();
+    stats.success_rate = stats.episodes > 0 ? static_cast<double>(successes) / stats.episodes : 0.0;
+    stats.makespan_over_lb = lb > 0 ? makespan / lb : std::numeric_limits<double>::quiet_NaN();
+    stats.env_steps = env_steps;
+
+    if (config.eval_every > 0 && (iteration % config.eval_every == 0 || finished_run())) {
+      const Model current = snapshot();
+      const auto groups = validate(current);
+      double ms = 0.0, l = 0.0, ok = 0.0, jobs = 0.0;
+      for (const auto& g : groups) {
+        ms += g.mean_makespan_steps * static_cast<double>(g.jobs);
+        l += g.mean_lb_steps * static_cast<double>(g.jobs);
+        ok += static_cast<double>(g.successes);
+        jobs += static_cast<double>(g.jobs);
+      }
+      stats.evaluated = true;
+      stats.eval_makespan_over_lb = ms / l;
+      stats.eval_success_rate = ok / jobs;
+      if (stats.eval_makespan_over_lb < best_score) {
+        best_score = stats.eval_makespan_over_lb;
+        best = current;
+      }
+    } else if (config.eval_every == 0) {
+      best = snapshot();
+    }
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
+    stats.steps_per_second = static_cast<double>(E * T) / seconds;
+    return stats;
+  }
+
+  [[nodiscard]] bool finished_run() const noexcept { return iteration >= total_iterations_of(config); }
+};
+
+MappoTrainer::MappoTrainer(const TrainerConfig& config, const sim::CellParams& params) {
+  config.validate();
+  params.validate();
+  impl_ = std::make_unique<Impl>(config, params);
+}
+
+MappoTrainer::~MappoTrainer() = default;
+
+IterationStats MappoTrainer::iterate() {
+  return impl_->iterate();
+}
+bool MappoTrainer::finished() const noexcept {
+  return impl_->finished_run();
+}
+int MappoTrainer::total_iterations() const noexcept {
+  return static_cast<int>(Impl::total_iterations_of(impl_->config));
+}
+Model MappoTrainer::model() const {
+  return impl_->snapshot();
+}
+const Model& MappoTrainer::best_model() const noexcept {
+  return impl_->best;
+}
+std::vector<sim::GroupStats> MappoTrainer::validate(const Model& model) const {
+  return impl_->validate(model);
+}
+
+}  // namespace hbeam::policy

@@ -1,0 +1,16 @@
+hbeam_add_test(test_policy
+  SOURCES
+    test_rng_init.cpp
+    test_layers.cpp
+    test_gru.cpp
+    test_networks.cpp
+    test_losses.cpp
+    test_value_norm.cpp
+    test_optimizers.cpp
+    test_model_file.cpp
+    test_actor_runtime.cpp
+    test_trainer.cpp
+  LIBS hbeam::policy)
+
+# Separate binary: it replaces the global operator new and malloc to count allocations.
+hbeam_add_test(test_policy_alloc SOURCES test_runtime_alloc.cpp LIBS hbeam::policy)
