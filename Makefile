@@ -9,7 +9,7 @@ DEPS := cmake ninja-build g++ pkg-config libboost1.81-dev libeigen3-dev nlohmann
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: all deps configure build test demo bench clean
+.PHONY: all deps configure build test demo bench plots clean
 
 all: build
 
@@ -43,6 +43,10 @@ demo: build
 
 bench: build
 	$(BUILD)/bin/hbeam-bench-sim
+
+# Training curves (docs/*.png) from the shipped models' CSV logs.
+plots: deps
+	gnuplot docs/plots/training.gp
 
 clean:
 	rm -rf $(BUILD)

@@ -181,7 +181,8 @@ void csv_row(std::ostream& out, const IterationStats& s) {
 
 // Trains one configuration; returns the per-iteration stats.
 std::vector<IterationStats> train(const Options& o, const hbeam::sim::CellParams& params,
-                                  const std::string& out_path, std::ostream* csv) {
+                                  const std::string& out_path, std::ostream* csv,
+                                  std::ostream* groups_csv = nullptr) {
   MappoTrainer trainer(o.config, params);
   std::vector<IterationStats> history;
   const auto start = std::chrono::steady_clock::now();
@@ -190,6 +191,13 @@ std::vector<IterationStats> train(const Options& o, const hbeam::sim::CellParams
     const IterationStats s = trainer.iterate();
     history.push_back(s);
     if (csv != nullptr) csv_row(*csv, s);
+    if (groups_csv != nullptr) {
+      for (const auto& g : s.groups) {
+        *groups_csv << s.iteration << ',' << s.env_steps << ',' << g.plates << ',' << g.episodes << ','
+                    << g.mean_reward << ',' << g.makespan_over_lb << ',' << g.success_rate << '\n';
+      }
+      groups_csv->flush();
+    }
     const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     const double left = elapsed / s.iteration * (total - s.iteration);
     if (!o.quiet) {
@@ -276,7 +284,12 @@ int main(int argc, char** argv) {
     std::ofstream csv(log_path);
     if (!csv) fail("cannot write " + log_path);
     csv_header(csv);
-    const auto history = train(o, params, out, &csv);
+    const std::string stem = log_path.ends_with(".csv") ? log_path.substr(0, log_path.size() - 4) : log_path;
+    const std::string groups_path = stem + ".groups.csv";
+    std::ofstream groups_csv(groups_path);
+    if (!groups_csv) fail("cannot write " + groups_path);
+    groups_csv << "iteration,env_steps,plates,episodes,mean_episode_reward,makespan_over_lb,success_rate\n";
+    const auto history = train(o, params, out, &csv, &groups_csv);
     std::fprintf(stderr, "wrote %s (best validated model), %s.ckpt (last) and %s\n", out.c_str(), out.c_str(),
                  log_path.c_str());
   } catch (const std::exception& e) {

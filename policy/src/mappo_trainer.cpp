@@ -1,9 +1,11 @@
 #include "hbeam/policy/mappo_trainer.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <numbers>
 #include <optional>
 #include <stdexcept>
@@ -111,6 +113,7 @@ class Optimizer {
 };
 
 struct EpisodeRecord {
+  std::size_t plates = 0;
   bool success = false;
   int makespan = 0;
   int lb = 0;
@@ -367,8 +370,9 @@ struct MappoTrainer::Impl {
         done[static_cast<std::size_t>(col)] = r.done ? 1 : 0;
         if (r.done) {
           const sim::EpisodeResult res = slot.env.result();
-          finished[w].push_back({res.success, res.success ? res.makespan_steps : params.max_steps,
-                                 res.lb_steps, slot.episode_reward});
+          finished[w].push_back({slot.env.job().size(), res.success,
+                                 res.success ? res.makespan_steps : params.max_steps, res.lb_steps,
+                                 slot.episode_reward});
           new_episode(slot);
         }
       }
@@ -609,6 +613,20 @@ struct MappoTrainer::Impl {
         lb += ep.lb;
         successes += ep.success ? 1 : 0;
       }
+    }
+    std::map<std::size_t, std::array<double, 5>> per_group;  // episodes, reward, makespan, lb, successes
+    for (const auto& list : finished) {
+      for (const auto& ep : list) {
+        auto& g = per_group[ep.plates];
+        g[0] += 1.0;
+        g[1] += ep.reward;
+        g[2] += ep.makespan;
+        g[3] += ep.lb;
+        g[4] += ep.success ? 1.0 : 0.0;
+      }
+    }
+    for (const auto& [plates, g] : per_group) {
+      stats.groups.push_back({plates, static_cast<int>(g[0]), g[1] / g[0], g[2] / g[3], g[4] / g[0]});
     }
     stats.mean_episode_reward =
         stats.episodes > 0 ? reward_sum / stats.episodes : std::numeric_limits<double>::quiet_NaN();

@@ -155,3 +155,46 @@ TEST(LearnedController, DecidesAllFiveAgentsAndKeepsMatesApart) {
 
 }  // namespace
 }  // namespace hbeam::policy
+
+namespace hbeam::policy {
+namespace {
+
+double success_rate(const std::vector<sim::GroupStats>& groups) {
+  double ok = 0.0, jobs = 0.0;
+  for (const auto& g : groups) {
+    ok += static_cast<double>(g.successes);
+    jobs += static_cast<double>(g.jobs);
+  }
+  return ok / jobs;
+}
+
+TEST(Trainer, ShortTrainingOnOnePlateJobsRaisesTheSuccessRate) {
+  // Deterministic with one thread: the same numbers on every run. The untrained mean policy does
+  // not finish a single one-plate job of the 20; 200k steps (seconds) teach it to finish many.
+  TrainerConfig c;
+  c.recurrent = false;
+  c.min_plates = 1;
+  c.max_plates = 1;
+  c.envs = 32;
+  c.hidden = 16;
+  c.actor_lr = 2e-3;
+  c.critic_lr = 2e-3;
+  c.entropy_coef = 0.001;
+  c.total_steps = 200'000;
+  c.threads = 1;
+  c.eval_every = 5;
+  c.eval_jobs = 20;
+  MappoTrainer trainer(c, sim::CellParams{});
+  const double before = success_rate(trainer.validate(trainer.model()));
+  double best = 0.0;
+  while (!trainer.finished()) {
+    const IterationStats s = trainer.iterate();
+    if (s.evaluated) best = std::max(best, s.eval_success_rate);
+  }
+  EXPECT_LE(before, 0.05);
+  EXPECT_GE(best, before + 0.25);
+  EXPECT_GE(success_rate(trainer.validate(trainer.best_model())), best - 1e-12);
+}
+
+}  // namespace
+}  // namespace hbeam::policy

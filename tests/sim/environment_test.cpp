@@ -237,9 +237,9 @@ TEST(Environment, TrackMatesCloserThanSafeSeparationCollide) {
   EXPECT_TRUE(last.done);
   // The collision penalty, 10, plus the rest of the episode's step and plate penalties,
   // (2500 - 12) * (0.1 + 0.01 * 1) = 273.68, plus this step's: G carrying at 0, 4 m from the plate
-  // (-0.05), W1 at 3.6 pulled to G (-0.009), both mates 0.7 m short of 1.5 m (-0.07 each), the step
-  // (-0.1) and the plate (-0.01): -283.989.
-  EXPECT_NEAR(last.team_reward, -283.989, 1e-9);
+  // (-1.0 * 4 / 8 = -0.5), W1 at 3.6 pulled to G (-0.2 * 3.6 / 8 = -0.09), both mates 0.7 m short of
+  // 1.5 m (-0.07 each), the step (-0.1) and the plate (-0.01): -284.52.
+  EXPECT_NEAR(last.team_reward, -284.52, 1e-9);
 }
 
 TEST(Environment, SeparationOfExactlySafeIsNoCollision) {
@@ -279,20 +279,20 @@ TEST(Environment, TeamRewardOfTheFirstStep) {
 
 TEST(Environment, ShapedRewardsWhileCarrying) {
   // Plates at 2.0 (left) and 5.0 (right). After the grip G moves to 0.2 (step 11): nearest plate
-  // 1.8 m away: -0.1 * 1.8 / 8 = -0.0225. W1 moved up 0.3 a step to 3.3 (11 steps): nearer G than
-  // W2 (8.0), pulled: -0.02 * 3.1 / 8 = -0.00775. W3/W4 (0 and 8): W3 at 0.2 from G: -0.0005.
+  // 1.8 m away: -1.0 * 1.8 / 8 = -0.225. W1 moved up 0.3 a step to 3.3 (11 steps): nearer G than
+  // W2 (8.0), pulled: -0.2 * 3.1 / 8 = -0.0775. W3/W4 (0 and 8): W3 at 0.2 from G: -0.005.
   // Separation of W1-W2 is 4.7: no push.
   Environment env;
   env.reset(make_job({{0, 2.0}, {1, 5.0}}));
   StepResult r;
   for (int i = 0; i < 10; ++i) r = env.step(Actions{0, 1, 0, 0, 0});
   r = env.step(Actions{1, 1, 0, 0, 0});
-  EXPECT_NEAR(r.rewards[kGripper], -0.0225, 1e-12);
-  EXPECT_NEAR(r.rewards[kW1], -0.00775, 1e-12);
+  EXPECT_NEAR(r.rewards[kGripper], -0.225, 1e-12);
+  EXPECT_NEAR(r.rewards[kW1], -0.0775, 1e-12);
   EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-12);
-  EXPECT_NEAR(r.rewards[kW3], -0.0005, 1e-12);
+  EXPECT_NEAR(r.rewards[kW3], -0.005, 1e-12);
   // Team: sum - 0.1 - 0.01 * 2.
-  EXPECT_NEAR(r.team_reward, -0.0225 - 0.00775 - 0.0005 - 0.12, 1e-12);
+  EXPECT_NEAR(r.team_reward, -0.225 - 0.0775 - 0.005 - 0.12, 1e-12);
 }
 
 TEST(Environment, MatesArePushedApartNearSafeSeparation) {
@@ -317,7 +317,7 @@ TEST(Environment, CooperationBonusWhileWelding) {
   for (int i = 0; i < 11; ++i) r = env.step(Actions{});
   // Step 11: welding at 0.05; G, W1 at 0.05; W3 at 0 (0.05 from G, nearer than W4). W1: +0.05 bonus.
   EXPECT_NEAR(r.rewards[kW1], 0.05, 1e-12);
-  EXPECT_NEAR(r.rewards[kW3], -0.02 * 0.05 / 8.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kW3], -0.2 * 0.05 / 8.0, 1e-12);
   EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);  // Cooperating: neither pulled nor idle.
 }
 

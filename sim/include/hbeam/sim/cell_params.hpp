@@ -19,9 +19,9 @@ class ConfigError : public std::runtime_error {
 
 /// Shaped-reward constants of the paper's section 4.4 (the paper gives none; these are ours).
 struct RewardParams {
-  double gripper_distance_weight = 0.1;    ///< G carrying: -w * |y_G - nearest unfinished plate| / L.
+  double gripper_distance_weight = 1.0;    ///< G carrying: -w * |y_G - nearest unfinished plate| / L.
   double gripper_idle_bonus = 0.05;        ///< G: constant while returning home and gripping.
-  double welder_distance_weight = 0.02;    ///< The welder of a track nearer G: -w * |y_W - y_G| / L.
+  double welder_distance_weight = 0.2;    ///< The welder of a track nearer G: -w * |y_W - y_G| / L.
   double cooperation_bonus = 0.05;         ///< Welder: bonus per step spent riveting/welding.
   double separation_weight = 0.05;         ///< Both mates: -w * (shortfall below d_safe + margin) / margin.
   double separation_margin = 0.5;          ///< Metres above d_safe where the separation term starts.
