@@ -12,6 +12,7 @@
 #include <thread>
 #include <vector>
 
+#include "cli_args.hpp"
 #include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/fixed_policy.hpp"
@@ -50,20 +51,6 @@ struct Options {
   std::exit(2);
 }
 
-unsigned long long parse_count(const std::string& text, const std::string& flag, unsigned long long max) {
-  std::size_t used = 0;
-  unsigned long long value = 0;
-  try {
-    value = std::stoull(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != text.size() || text.empty() || text[0] == '-' || value > max) {
-    fail(flag + " takes a whole number up to " + std::to_string(max) + " (got '" + text + "')");
-  }
-  return value;
-}
-
 Options parse(int argc, char** argv) {
   Options o;
   std::vector<std::string> args(argv + 1, argv + argc);
@@ -76,26 +63,19 @@ Options parse(int argc, char** argv) {
     if (a == "--policy") {
       o.policy = value();
     } else if (a == "--plates") {
-      const std::string v = value();
-      const auto dash = v.find('-');
-      const std::string lo = dash == std::string::npos ? v : v.substr(0, dash);
-      const std::string hi = dash == std::string::npos ? v : v.substr(dash + 1);
-      o.min_plates = parse_count(lo, "--plates", hbeam::sim::kMaxPlates);
-      o.max_plates = parse_count(hi, "--plates", hbeam::sim::kMaxPlates);
-      if (o.min_plates == 0 || o.min_plates > o.max_plates)
-        fail("--plates takes A-B with 1 <= A <= B (got '" + v + "')");
+      const auto range = hbeam::cli::parse_plates(value(), "--plates", hbeam::sim::kMaxPlates);
+      o.min_plates = range.min;
+      o.max_plates = range.max;
     } else if (a == "--jobs") {
-      o.jobs = parse_count(value(), "--jobs", 1'000'000);
-      if (o.jobs == 0) fail("--jobs must be at least 1");
+      o.jobs = hbeam::cli::parse_whole(value(), "--jobs", 1, 1'000'000);
     } else if (a == "--seed") {
-      o.seed = parse_count(value(), "--seed", ~0ULL);
+      o.seed = hbeam::cli::parse_whole(value(), "--seed", 0, ~0ULL);
     } else if (a == "--job") {
       o.job_file = value();
     } else if (a == "--cell") {
       o.cell_file = value();
     } else if (a == "--threads") {
-      o.threads = static_cast<unsigned>(parse_count(value(), "--threads", 256));
-      if (o.threads == 0) fail("--threads must be at least 1");
+      o.threads = static_cast<unsigned>(hbeam::cli::parse_whole(value(), "--threads", 1, 256));
     } else if (a == "--json") {
       o.json = true;
     } else if (a == "--help" || a == "-h") {
@@ -152,7 +132,12 @@ void print_json(const std::string& policy, const std::vector<GroupStats>& groups
 }  // namespace
 
 int main(int argc, char** argv) {
-  const Options o = parse(argc, argv);
+  Options o;
+  try {
+    o = parse(argc, argv);
+  } catch (const hbeam::cli::ArgError& e) {
+    fail(e.what());
+  }
   try {
     const CellParams params = o.cell_file ? CellParams::from_file(*o.cell_file) : CellParams{};
     std::vector<hbeam::sim::Job> jobs;

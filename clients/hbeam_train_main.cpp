@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "cli_args.hpp"
 #include "hbeam/policy/mappo_trainer.hpp"
 #include "hbeam/policy/model_file.hpp"
 
@@ -37,33 +38,6 @@ constexpr const char* kUsage =
 [[noreturn]] void fail(const std::string& message) {
   std::cerr << "hbeam-train: " << message << "\n";
   std::exit(2);
-}
-
-double parse_double(const std::string& text, const std::string& flag) {
-  std::size_t used = 0;
-  double value = 0.0;
-  try {
-    value = std::stod(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != text.size() || !std::isfinite(value)) fail(flag + " takes a number (got '" + text + "')");
-  return value;
-}
-
-long long parse_int(const std::string& text, const std::string& flag, long long lo, long long hi) {
-  std::size_t used = 0;
-  long long value = 0;
-  try {
-    value = std::stoll(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != text.size() || value < lo || value > hi) {
-    fail(flag + " takes a whole number from " + std::to_string(lo) + " to " + std::to_string(hi) + " (got '" +
-         text + "')");
-  }
-  return value;
 }
 
 struct Options {
@@ -92,15 +66,11 @@ Options parse(int argc, char** argv) {
       if (o.algo != "rmappo" && o.algo != "mappo")
         fail("--algo takes rmappo or mappo (got '" + o.algo + "')");
     } else if (a == "--plates") {
-      const std::string v = value();
-      const auto dash = v.find('-');
-      o.config.min_plates = static_cast<std::size_t>(parse_int(v.substr(0, dash), "--plates", 1, 32));
-      o.config.max_plates = dash == std::string::npos
-                                ? o.config.min_plates
-                                : static_cast<std::size_t>(parse_int(v.substr(dash + 1), "--plates", 1, 32));
-      if (o.config.max_plates < o.config.min_plates) fail("--plates takes A-B with A <= B");
+      const auto range = hbeam::cli::parse_plates(value(), "--plates", hbeam::sim::kMaxPlates);
+      o.config.min_plates = range.min;
+      o.config.max_plates = range.max;
     } else if (a == "--seed") {
-      o.config.seed = static_cast<std::uint64_t>(parse_int(value(), "--seed", 0, 1LL << 62));
+      o.config.seed = static_cast<std::uint64_t>(hbeam::cli::parse_whole(value(), "--seed", 0, 1ULL << 62));
     } else if (a == "--out") {
       o.out = value();
     } else if (a == "--log") {
@@ -108,36 +78,38 @@ Options parse(int argc, char** argv) {
     } else if (a == "--cell") {
       o.cell = value();
     } else if (a == "--steps") {
-      o.config.total_steps = parse_int(value(), "--steps", 1, 1LL << 40);
+      o.config.total_steps =
+          static_cast<std::int64_t>(hbeam::cli::parse_whole(value(), "--steps", 1, 1ULL << 40));
     } else if (a == "--envs") {
-      o.config.envs = static_cast<int>(parse_int(value(), "--envs", 1, 1024));
+      o.config.envs = static_cast<int>(hbeam::cli::parse_whole(value(), "--envs", 1, 1024));
     } else if (a == "--threads") {
-      o.config.threads = static_cast<unsigned>(parse_int(value(), "--threads", 1, 64));
+      o.config.threads = static_cast<unsigned>(hbeam::cli::parse_whole(value(), "--threads", 1, 64));
     } else if (a == "--lr") {
-      o.config.actor_lr = parse_double(value(), "--lr");
+      o.config.actor_lr = hbeam::cli::parse_number(value(), "--lr");
       o.config.critic_lr = o.config.actor_lr;
     } else if (a == "--critic-lr") {
-      o.config.critic_lr = parse_double(value(), "--critic-lr");
+      o.config.critic_lr = hbeam::cli::parse_number(value(), "--critic-lr");
     } else if (a == "--clip") {
-      o.config.clip_eps = parse_double(value(), "--clip");
+      o.config.clip_eps = hbeam::cli::parse_number(value(), "--clip");
     } else if (a == "--entropy") {
-      o.config.entropy_coef = parse_double(value(), "--entropy");
+      o.config.entropy_coef = hbeam::cli::parse_number(value(), "--entropy");
     } else if (a == "--epochs") {
-      o.config.ppo_epochs = static_cast<int>(parse_int(value(), "--epochs", 1, 100));
+      o.config.ppo_epochs = static_cast<int>(hbeam::cli::parse_whole(value(), "--epochs", 1, 100));
     } else if (a == "--mini-batches") {
-      o.config.mini_batches = static_cast<int>(parse_int(value(), "--mini-batches", 1, 1000));
+      o.config.mini_batches = static_cast<int>(hbeam::cli::parse_whole(value(), "--mini-batches", 1, 1000));
     } else if (a == "--hidden") {
-      o.config.hidden = static_cast<int>(parse_int(value(), "--hidden", 1, 1024));
+      o.config.hidden = static_cast<int>(hbeam::cli::parse_whole(value(), "--hidden", 1, 1024));
     } else if (a == "--adam") {
       o.config.adam = true;
     } else if (a == "--eval-every") {
-      o.config.eval_every = static_cast<int>(parse_int(value(), "--eval-every", 0, 1'000'000));
+      o.config.eval_every = static_cast<int>(hbeam::cli::parse_whole(value(), "--eval-every", 0, 1'000'000));
     } else if (a == "--checkpoint-every") {
-      o.checkpoint_every = static_cast<int>(parse_int(value(), "--checkpoint-every", 0, 1'000'000));
+      o.checkpoint_every =
+          static_cast<int>(hbeam::cli::parse_whole(value(), "--checkpoint-every", 0, 1'000'000));
     } else if (a == "--sweep") {
       o.sweep = true;
     } else if (a == "--seeds") {
-      o.seeds = static_cast<int>(parse_int(value(), "--seeds", 1, 100));
+      o.seeds = static_cast<int>(hbeam::cli::parse_whole(value(), "--seeds", 1, 100));
     } else if (a == "--quiet") {
       o.quiet = true;
     } else if (a == "--help" || a == "-h") {
@@ -274,7 +246,12 @@ int run_sweep(Options o, const hbeam::sim::CellParams& params) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  Options o = parse(argc, argv);
+  Options o;
+  try {
+    o = parse(argc, argv);
+  } catch (const hbeam::cli::ArgError& e) {
+    fail(e.what());
+  }
   try {
     o.config.validate();
     const auto params = o.cell ? hbeam::sim::CellParams::from_file(*o.cell) : hbeam::sim::CellParams{};

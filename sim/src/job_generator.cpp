@@ -7,13 +7,6 @@
 namespace hbeam::sim {
 namespace {
 
-constexpr std::uint64_t splitmix64(std::uint64_t& state) noexcept {
-  std::uint64_t z = (state += 0x9E3779B97F4A7C15ULL);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
 constexpr std::uint64_t rotl(std::uint64_t x, int k) noexcept {
   return (x << k) | (x >> (64 - k));
 }
@@ -23,8 +16,22 @@ constexpr int kMaxDraws = 100000;
 
 }  // namespace
 
+std::uint64_t SplitMix64::next() noexcept {
+  std::uint64_t z = (state_ += 0x9E3779B97F4A7C15ULL);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
 Random::Random(std::uint64_t seed) noexcept {
-  for (auto& word : s_) word = splitmix64(seed);
+  SplitMix64 mix(seed);
+  for (auto& word : s_) word = mix.next();
+}
+
+Random Random::from_state(const std::array<std::uint64_t, 4>& state) noexcept {
+  Random random;
+  random.s_ = state;
+  return random;
 }
 
 std::uint64_t Random::next() noexcept {
@@ -44,12 +51,9 @@ double Random::uniform() noexcept {
 }
 
 std::uint64_t derive_seed(std::uint64_t seed, std::uint64_t a, std::uint64_t b) noexcept {
-  std::uint64_t state = seed;
-  std::uint64_t mixed = splitmix64(state);
-  state = mixed ^ (a * 0xD1B54A32D192ED03ULL);
-  mixed = splitmix64(state);
-  state = mixed ^ (b * 0x8CB92BA72F3D8DD7ULL);
-  return splitmix64(state);
+  const std::uint64_t first = SplitMix64(seed).next();
+  const std::uint64_t second = SplitMix64(first ^ (a * 0xD1B54A32D192ED03ULL)).next();
+  return SplitMix64(second ^ (b * 0x8CB92BA72F3D8DD7ULL)).next();
 }
 
 Job generate_job(std::size_t plates, std::uint64_t seed, const CellParams& params) {

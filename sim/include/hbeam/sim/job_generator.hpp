@@ -1,6 +1,7 @@
 #pragma once
 /// @file Seeded random jobs with the spec's distribution, identical on every platform.
 
+#include <array>
 #include <cstdint>
 
 #include "hbeam/sim/cell_params.hpp"
@@ -8,12 +9,26 @@
 
 namespace hbeam::sim {
 
+/// SplitMix64 (Steele, Lea, Flood 2014): expands one seed into a stream of well-mixed words.
+class SplitMix64 {
+ public:
+  /// Starts the sequence at `seed`.
+  explicit SplitMix64(std::uint64_t seed) noexcept : state_(seed) {}
+  /// The next 64-bit output.
+  [[nodiscard]] std::uint64_t next() noexcept;
+
+ private:
+  std::uint64_t state_;
+};
+
 /// xoshiro256** seeded through SplitMix64: our own generator, so jobs do not depend on the
-/// standard library's distributions.
+/// standard library's distributions. The learners' noise uses it too.
 class Random {
  public:
   /// A generator whose whole state derives from one 64-bit seed.
   explicit Random(std::uint64_t seed) noexcept;
+  /// A generator with the given raw state (not all zero); for reference-vector tests.
+  [[nodiscard]] static Random from_state(const std::array<std::uint64_t, 4>& state) noexcept;
   /// The next 64 random bits.
   [[nodiscard]] std::uint64_t next() noexcept;
   /// A double uniform in [0, 1): the top 53 bits times 2^-53, exact on any IEEE-754 machine.
@@ -22,7 +37,8 @@ class Random {
   [[nodiscard]] bool coin() noexcept { return (next() >> 63) != 0; }
 
  private:
-  std::uint64_t s_[4];
+  Random() noexcept = default;
+  std::array<std::uint64_t, 4> s_{};
 };
 
 /// Mixes a base seed with two indices into an independent stream seed (SplitMix64 finaliser).
