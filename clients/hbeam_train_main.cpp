@@ -26,12 +26,13 @@ constexpr const char* kUsage =
     "usage: hbeam-train --algo rmappo|mappo [--plates A-B] [--seed S] [--out FILE] [--steps N]\n"
     "                   [--log FILE] [--envs N] [--threads T] [--lr X] [--critic-lr X] [--clip E]\n"
     "                   [--entropy X] [--epochs K] [--mini-batches M] [--hidden H] [--adam]\n"
-    "                   [--eval-every K] [--checkpoint-every K] [--cell FILE] [--quiet]\n"
+    "                   [--eval-every K] [--checkpoint-every K] [--cell FILE] [--init MODEL] [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
     "  --steps N       environment steps to train for (default 2000000)\n"
     "  --out FILE      model file (default models/<algo>.hbm); the best validated model is kept\n"
     "  --log FILE      CSV log of every iteration (default <out>.csv)\n"
     "  --threads T     worker threads; 1 makes a run deterministic for its seed (default 2)\n"
+    "  --init MODEL    continue from a model file (a curriculum stage); optimiser state restarts\n"
     "  --sweep         initial learning rate x clip epsilon grid, several seeds, reporting the mean\n"
     "                  reward of the last 10 iterations (the paper's figure 10)\n";
 
@@ -46,6 +47,7 @@ struct Options {
   std::optional<std::string> out;
   std::optional<std::string> log;
   std::optional<std::string> cell;
+  std::optional<std::string> init;
   int checkpoint_every = 25;
   bool sweep = false;
   int seeds = 3;
@@ -75,6 +77,8 @@ Options parse(int argc, char** argv) {
       o.out = value();
     } else if (a == "--log") {
       o.log = value();
+    } else if (a == "--init") {
+      o.init = value();
     } else if (a == "--cell") {
       o.cell = value();
     } else if (a == "--steps") {
@@ -156,6 +160,7 @@ std::vector<IterationStats> train(const Options& o, const hbeam::sim::CellParams
                                   const std::string& out_path, std::ostream* csv,
                                   std::ostream* groups_csv = nullptr) {
   MappoTrainer trainer(o.config, params);
+  if (o.init) trainer.load(hbeam::policy::load_model(*o.init));
   std::vector<IterationStats> history;
   const auto start = std::chrono::steady_clock::now();
   const int total = trainer.total_iterations();

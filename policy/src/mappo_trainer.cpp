@@ -671,6 +671,35 @@ MappoTrainer::MappoTrainer(const TrainerConfig& config, const sim::CellParams& p
 
 MappoTrainer::~MappoTrainer() = default;
 
+void MappoTrainer::load(const Model& model) {
+  Impl& impl = *impl_;
+  auto take_actor = [&](const char* name, Actor<float>& into) {
+    for (const auto& record : model.actors) {
+      if (record.name != name) continue;
+      Actor<float> loaded = make_actor<float>(record);
+      if (loaded.parameters().size() != into.parameters().size() ||
+          loaded.config().trunk.recurrent != into.config().trunk.recurrent) {
+        throw ModelError(std::string("actor '") + name +
+                         "' has another shape than this training configuration");
+      }
+      into = std::move(loaded);
+      return;
+    }
+    throw ModelError(std::string("model has no actor named '") + name + "'");
+  };
+  take_actor(kGripperActor, impl.gripper);
+  take_actor(kWelderActor, impl.welder);
+  if (!model.critic) throw ModelError("model has no critic to continue training from");
+  Critic<float> critic = make_critic<float>(*model.critic);
+  if (critic.parameters().size() != impl.critic.parameters().size()) {
+    throw ModelError("critic has another shape than this training configuration");
+  }
+  impl.critic = std::move(critic);
+  if (model.critic->value_norm) impl.value_norm = ValueNorm(*model.critic->value_norm);
+  impl.sync_workers();
+  impl.best = impl.snapshot();
+}
+
 IterationStats MappoTrainer::iterate() {
   return impl_->iterate();
 }

@@ -85,6 +85,11 @@ class MappoTrainer {
   MappoTrainer(const MappoTrainer&) = delete;
   MappoTrainer& operator=(const MappoTrainer&) = delete;
 
+  /// Continues from a saved model (curriculum, resumption): its actors, critic, input statistics and
+  /// value normaliser replace the fresh ones; optimiser state starts anew. Throws ModelError when the
+  /// model's shapes differ from this configuration's.
+  void load(const Model& model);
+
   /// One iteration: collect rollouts, update, maybe evaluate.
   IterationStats iterate();
   /// True once total_steps environment steps have been taken.
