@@ -198,3 +198,26 @@ TEST(Trainer, ShortTrainingOnOnePlateJobsRaisesTheSuccessRate) {
 
 }  // namespace
 }  // namespace hbeam::policy
+
+namespace hbeam::policy {
+namespace {
+
+TEST(Trainer, LoadContinuesFromAModelOfTheSameShape) {
+  MappoTrainer first(tiny(true), sim::CellParams{});
+  (void)first.iterate();
+  const Model saved = first.model();
+  MappoTrainer second(tiny(true), sim::CellParams{});
+  second.load(saved);
+  EXPECT_EQ(second.model().actors[0].parameters, saved.actors[0].parameters);
+  EXPECT_EQ(second.model().actors[1].parameters, saved.actors[1].parameters);
+  EXPECT_EQ(second.model().critic->parameters, saved.critic->parameters);
+  TrainerConfig wider = tiny(true);
+  wider.hidden = 24;
+  MappoTrainer third(wider, sim::CellParams{});
+  EXPECT_THROW(third.load(saved), ModelError);
+  MappoTrainer mlp(tiny(false), sim::CellParams{});
+  EXPECT_THROW(mlp.load(saved), ModelError);
+}
+
+}  // namespace
+}  // namespace hbeam::policy
