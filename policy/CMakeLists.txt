@@ -14,13 +14,3 @@ hbeam_add_module(policy
     src/rng.cpp
     src/value_norm.cpp
   PUBLIC_DEPS Eigen3::Eigen hbeam::sim)
-
-if(HBEAM_BUILD_BENCHMARKS)
-  # Decision-latency measurement: a library function the daemon/tools can call, and a program.
-  add_library(hbeam_policy_bench STATIC bench/decision_latency.cpp)
-  add_library(hbeam::policy_bench ALIAS hbeam_policy_bench)
-  target_include_directories(hbeam_policy_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/bench)
-  target_link_libraries(hbeam_policy_bench PUBLIC hbeam::policy PRIVATE hbeam::options)
-  add_executable(hbeam-policy-bench bench/decision_bench_main.cpp)
-  target_link_libraries(hbeam-policy-bench PRIVATE hbeam::policy_bench hbeam::options)
-endif()
