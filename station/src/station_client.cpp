@@ -11,6 +11,7 @@ namespace hbeam::station {
 namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
 namespace p = hbeam::protocol;
+using Clock = std::chrono::steady_clock;
 
 namespace {
 
@@ -66,6 +67,9 @@ struct StationClient::Impl : std::enable_shared_from_this<StationClient::Impl> {
           if (ec) return h(std::error_code(ec));
           boost::system::error_code ignored;
           self->socket.set_option(tcp::no_delay(true), ignored);
+          boost::system::error_code nb;
+          self->socket.non_blocking(true, nb);  // call() writes inline without ever blocking
+          self->inline_writes = !nb;
           self->open = true;
           self->decoder.reset();
           self->read();
@@ -87,10 +91,42 @@ struct StationClient::Impl : std::enable_shared_from_this<StationClient::Impl> {
       return post_error(std::move(handler), ClientError::kBadReply);
     }
     pending = std::move(handler);
-    const std::uint64_t gen = ++call_generation;
-    call_timer.expires_after(timeout);
-    call_timer.async_wait([self = shared_from_this(), gen](const boost::system::error_code& ec) {
-      if (ec || gen != self->call_generation || !self->pending) return;
+    call_deadline = Clock::now() + timeout;
+    // The timer is re-armed only when this deadline is earlier than its expiry: back-to-back calls
+    // then cost no timer system call, and a wake-up for an older deadline re-arms for this one.
+    if (!call_timer_waiting || call_deadline < call_timer.expiry()) arm_call_timer();
+    answered = false;
+    // The socket is non-blocking: a request fits the empty send buffer, so it normally goes out here
+    // with no completion to run; whatever does not fit is written asynchronously (same deadline).
+    std::size_t done = 0;
+    if (inline_writes) {
+      boost::system::error_code ec;
+      const std::size_t sent = socket.write_some(asio::buffer(tx.data(), n), ec);
+      if (!ec && sent == n) {
+        writing = false;
+        return;
+      }
+      if (!ec) done = sent;  // would_block or another error: async_write retries it and reports
+    }
+    writing = true;
+    const std::uint64_t seq = ++write_sequence;
+    asio::async_write(socket, asio::buffer(tx.data() + done, n - done),
+                      [self = shared_from_this(), seq](const boost::system::error_code& wec, std::size_t) {
+                        if (seq == self->write_sequence) self->writing = false;
+                        if (wec && self->open) self->fail(std::error_code(wec));
+                      });
+  }
+
+  // One wait at a time on call_timer; each wake-up checks the current call's deadline.
+  void arm_call_timer() {
+    call_timer.expires_at(call_deadline);  // cancels a wait for a later expiry
+    const std::uint64_t arm = ++call_timer_arms;
+    call_timer_waiting = true;
+    call_timer.async_wait([self = shared_from_this(), arm](const boost::system::error_code& ec) {
+      if (arm != self->call_timer_arms) return;  // superseded by a re-arm
+      self->call_timer_waiting = false;
+      if (ec || !self->pending) return;
+      if (Clock::now() < self->call_deadline) return self->arm_call_timer();  // a later call's deadline
       self->tracker.abandon();  // a late reply will be dropped as stale
       // A request that could not even be written leaves the stream unusable.
       if (self->writing)
@@ -98,14 +134,6 @@ struct StationClient::Impl : std::enable_shared_from_this<StationClient::Impl> {
       else
         self->complete(ClientError::kTimedOut, {});
     });
-    writing = true;
-    answered = false;
-    const std::uint64_t seq = ++write_sequence;
-    asio::async_write(socket, asio::buffer(tx.data(), n),
-                      [self = shared_from_this(), seq](const boost::system::error_code& ec, std::size_t) {
-                        if (seq == self->write_sequence) self->writing = false;
-                        if (ec && self->open) self->fail(std::error_code(ec));
-                      });
   }
 
   void read() {
@@ -157,7 +185,7 @@ struct StationClient::Impl : std::enable_shared_from_this<StationClient::Impl> {
   }
 
   void complete(std::error_code ec, const p::Frame& f) {
-    call_timer.cancel();
+    // call_timer stays armed: its wake-up finds no call (or a later deadline) and costs nothing here.
     RawHandler h = std::move(pending);
     pending = nullptr;
     if (h) h(ec, f);
@@ -170,6 +198,7 @@ struct StationClient::Impl : std::enable_shared_from_this<StationClient::Impl> {
   void fail(std::error_code ec) {
     open = false;
     shutdown_socket();
+    call_timer.cancel();  // no call outlives the connection
     if (pending) complete(ec, {});
   }
 
@@ -188,7 +217,10 @@ struct StationClient::Impl : std::enable_shared_from_this<StationClient::Impl> {
   asio::steady_timer connect_timer;
   asio::steady_timer call_timer;
   std::uint64_t connect_generation = 0;
-  std::uint64_t call_generation = 0;
+  std::uint64_t call_timer_arms = 0;
+  bool call_timer_waiting = false;
+  bool inline_writes = false;  // the socket is in non-blocking mode
+  Clock::time_point call_deadline{};
   bool connect_timed_out = false;
   bool open = false;
   bool writing = false;

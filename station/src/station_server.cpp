@@ -189,7 +189,9 @@ class Session : public std::enable_shared_from_this<Session> {
     filling_ ^= 1U;
     writing_ = true;
     write_deadline_ = Clock::now() + core_->options.write_timeout;
-    deadline_timer_.cancel();  // re-arm for the earlier of the two deadlines
+    // Re-arm only for an earlier deadline: a wake-up for an older one re-arms anyway, and a cancel
+    // here would queue a handler and a timer system call right behind every reply.
+    if (write_deadline_ < deadline_timer_.expiry()) deadline_timer_.cancel();
     asio::async_write(
         socket_, asio::buffer(bufs_[w].data(), sizes_[w]),
         [self = shared_from_this(), w](const error_code& ec, std::size_t) { self->on_write(ec, w); });
