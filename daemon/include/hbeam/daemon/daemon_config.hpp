@@ -1,0 +1,87 @@
+#pragma once
+/// @file hbeamd's configuration: a JSON file, overridden by command-line flags. A bad value is a
+/// ConfigError naming the key or flag, thrown at start only.
+
+#include <array>
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <string>
+
+#include "hbeam/protocol/codes.hpp"
+#include "hbeam/sim/cell_params.hpp"
+#include "hbeam/sim/cell_state.hpp"
+
+namespace hbeam::daemon {
+
+/// A configuration error at start; the message names the key, flag or file.
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// Where one station is and what it must be.
+struct StationAddress {
+  std::string name;                                              ///< "G", "W1".."W4"
+  protocol::StationRole role = protocol::StationRole::kGripper;  ///< the role identify must report
+  std::uint8_t id = 0;                                           ///< the id identify must report
+  std::string host = "127.0.0.1";                                ///< IPv4/IPv6 address
+  std::uint16_t port = 0;                                        ///< TCP port
+};
+
+/// Everything hbeamd needs; defaults bind loopback.
+struct DaemonConfig {
+  std::array<StationAddress, sim::kAgentCount> stations;  ///< indexed like sim::AgentIndex
+  bool emulate = false;                 ///< run five emulated stations in-process on loopback
+  double time_scale = 1.0;              ///< station seconds per wall second (the stations' too)
+  std::string model;                    ///< model file; empty: the planner
+  std::string bind = "127.0.0.1";       ///< address of the status and twin servers
+  std::uint16_t status_port = 7400;     ///< status/control JSON lines; 0 = ephemeral
+  std::uint16_t twin_port = 7401;       ///< twin stream; 0 = ephemeral
+  std::string db = "hbeam.db";          ///< SQLite production record
+  bool db_full_sync = true;             ///< synchronous=FULL (durable against power loss)
+  std::string token_file = "hbeam.token";  ///< control token; created 0600 when missing
+  sim::CellParams cell;                 ///< the cell's numbers
+  std::chrono::milliseconds connect_timeout{1000};  ///< deadline of one connect (wall)
+  std::chrono::milliseconds request_timeout{500};   ///< deadline of one station request (wall)
+  std::chrono::milliseconds backoff_min{100};       ///< first reconnect delay (wall)
+  std::chrono::milliseconds backoff_max{5000};      ///< longest reconnect delay (wall)
+  std::chrono::milliseconds client_idle_timeout{300000};  ///< drop a silent status client (wall)
+  std::chrono::milliseconds client_write_timeout{2000};   ///< drop a client that does not read (wall)
+  std::size_t max_line = 65536;         ///< longest request line in bytes
+  std::size_t max_clients = 64;         ///< status clients at once
+
+  /// The defaults: G at 127.0.0.1:7500, W1..W4 at 7501..7504.
+  DaemonConfig();
+
+  /// Parses a JSON object (unknown keys are errors); missing keys keep their defaults.
+  [[nodiscard]] static DaemonConfig from_json(const nlohmann::json& json);
+  /// Reads and parses a JSON file.
+  [[nodiscard]] static DaemonConfig from_file(const std::string& path);
+  /// Throws ConfigError naming the first bad value.
+  void validate() const;
+  /// Control step in wall time: dt / time_scale.
+  [[nodiscard]] std::chrono::nanoseconds step_period() const noexcept;
+  /// The configuration as JSON (every key).
+  [[nodiscard]] nlohmann::json to_json() const;
+};
+
+/// What the command line asked for beyond the configuration.
+struct CommandLine {
+  DaemonConfig config;  ///< file (if --config) with the flags applied, validated
+  bool help = false;    ///< --help: print usage and exit
+};
+
+/// Parses hbeamd's flags: --config FILE first, then every other flag overrides it; throws ConfigError.
+[[nodiscard]] CommandLine parse_command_line(int argc, const char* const* argv);
+
+/// hbeamd's usage text.
+[[nodiscard]] const char* usage() noexcept;
+
+/// Reads the control token from path, creating the file (mode 0600, a fresh random token) when it is
+/// missing; throws ConfigError when it cannot be read or created, or is empty.
+[[nodiscard]] std::string load_or_create_token(const std::string& path);
+
+}  // namespace hbeam::daemon

@@ -1,0 +1,161 @@
+#include "hbeam/daemon/daemon.hpp"
+
+#include <spdlog/spdlog.h>
+#include <systemd/sd-daemon.h>
+
+#include <csignal>
+
+#include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/production_record.hpp"
+#include "hbeam/daemon/status_server.hpp"
+#include "hbeam/station/station_server.hpp"
+
+namespace hbeam::daemon {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+
+namespace {
+
+asio::ip::address parse_address(const std::string& text, const std::string& what) {
+  boost::system::error_code ec;
+  const auto a = asio::ip::make_address(text, ec);
+  if (ec) throw ConfigError(what + ": not an IP address: '" + text + "'");
+  return a;
+}
+
+}  // namespace
+
+Daemon::Daemon(DaemonConfig config, bool handle_signals)
+    : config_(std::move(config)), signals_(io_), watchdog_timer_(io_) {
+  config_.validate();
+  token_ = load_or_create_token(config_.token_file);
+
+  std::array<tcp::endpoint, sim::kAgentCount> endpoints;
+  if (config_.emulate) {
+    station_io_ = std::make_unique<asio::io_context>();
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+      const auto& s = config_.stations[i];
+      station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
+      sc.time_scale = config_.time_scale;
+      sc.step_dt = config_.cell.dt;
+      sc.grip_steps = static_cast<std::uint16_t>(config_.cell.grip_steps);
+      sc.rivet_steps = static_cast<std::uint16_t>(config_.cell.rivet_weld_steps);
+      sc.weld_steps = static_cast<std::uint16_t>(config_.cell.rivet_weld_steps);
+      stations_.push_back(std::make_unique<station::StationServer>(
+          *station_io_, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), 0)));
+      endpoints[i] = stations_.back()->local_endpoint();
+      spdlog::info("emulated station {} on 127.0.0.1:{}", s.name, endpoints[i].port());
+    }
+  } else {
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+      const auto& s = config_.stations[i];
+      endpoints[i] = tcp::endpoint(parse_address(s.host, "stations." + s.name + ".host"), s.port);
+    }
+  }
+
+  try {
+    record_ = std::make_unique<ProductionRecord>(config_.db, config_.db_full_sync);
+  } catch (const RecordError& e) {
+    throw ConfigError(e.what());
+  }
+  cell_ = std::make_unique<Cell>(io_, config_, endpoints, *record_);
+
+  StatusServer::Options so;
+  so.max_line = config_.max_line;
+  so.max_clients = config_.max_clients;
+  so.idle_timeout = config_.client_idle_timeout;
+  so.write_timeout = config_.client_write_timeout;
+  const tcp::endpoint status_ep(parse_address(config_.bind, "bind"), config_.status_port);
+  try {
+    status_ = std::make_unique<StatusServer>(io_, status_ep, so, [this](std::string_view line) {
+      return handle_control_request(*cell_, token_, line);
+    });
+  } catch (const boost::system::system_error& e) {
+    throw ConfigError("status_port: cannot listen on " + config_.bind + ":" + std::to_string(config_.status_port) +
+                      ": " + e.code().message());
+  }
+  status_port_ = status_->local_endpoint().port();
+  spdlog::info("hbeamd: status on {}:{}, time scale {}, controller {}, record '{}'", config_.bind, status_port_,
+               config_.time_scale, cell_->controller_name(), config_.db);
+
+  if (handle_signals) {
+    signals_.add(SIGTERM);
+    signals_.add(SIGINT);
+    signals_.async_wait([this](const boost::system::error_code& ec, int signo) {
+      if (ec) return;
+      spdlog::info("hbeamd: signal {}, shutting down", signo);
+      shutdown();
+    });
+  }
+}
+
+Daemon::~Daemon() {
+  if (station_io_) station_io_->stop();
+  if (station_thread_.joinable()) station_thread_.join();
+  status_.reset();
+  cell_.reset();
+  stations_.clear();
+}
+
+std::vector<tcp::endpoint> Daemon::emulated_endpoints() const {
+  std::vector<tcp::endpoint> v;
+  for (const auto& s : stations_) v.push_back(s->local_endpoint());
+  return v;
+}
+
+void Daemon::request_stop() {
+  stop_requested_ = true;
+  asio::post(io_, [this] { shutdown(); });
+}
+
+void Daemon::arm_watchdog() {
+  if (watchdog_usec_ == 0) return;
+  watchdog_timer_.expires_after(std::chrono::microseconds(watchdog_usec_ / 2));
+  watchdog_timer_.async_wait([this](const boost::system::error_code& ec) {
+    if (ec || shutting_down_) return;
+    // Fed from the I/O thread that runs the control loop: a stalled loop starves the watchdog.
+    sd_notify(0, "WATCHDOG=1");
+    arm_watchdog();
+  });
+}
+
+int Daemon::run() {
+  if (station_io_) {
+    for (auto& s : stations_) s->start();
+    station_thread_ = std::thread([this] {
+      auto guard = asio::make_work_guard(*station_io_);
+      station_io_->run();
+    });
+  }
+  status_->start();
+  cell_->start();
+  if (sd_watchdog_enabled(0, &watchdog_usec_) <= 0) watchdog_usec_ = 0;
+  arm_watchdog();
+  sd_notifyf(0, "READY=1\nSTATUS=status port %u", static_cast<unsigned>(status_port_));
+  if (stop_requested_) asio::post(io_, [this] { shutdown(); });
+  io_.run();
+  if (station_io_) {
+    for (auto& s : stations_) s->stop();
+    station_io_->stop();
+  }
+  if (station_thread_.joinable()) station_thread_.join();
+  spdlog::info("hbeamd: stopped");
+  return 0;
+}
+
+void Daemon::shutdown() {
+  if (shutting_down_) return;
+  shutting_down_ = true;
+  sd_notify(0, "STOPPING=1");
+  status_->stop();
+  watchdog_timer_.cancel();
+  cell_->shutdown([this] {
+    record_->checkpoint();
+    boost::system::error_code ignored;
+    signals_.cancel(ignored);
+    io_.stop();
+  });
+}
+
+}  // namespace hbeam::daemon

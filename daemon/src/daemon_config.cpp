@@ -1,0 +1,308 @@
+#include "hbeam/daemon/daemon_config.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <random>
+#include <sstream>
+#include <string_view>
+
+#include "hbeam/station/station_config.hpp"
+
+namespace hbeam::daemon {
+namespace {
+
+using nlohmann::json;
+
+std::string key_error(const std::string& key, const std::string& what) { return "config: " + key + ": " + what; }
+
+template <class T>
+T get_number(const json& j, const std::string& key) {
+  if (!j.is_number()) throw ConfigError(key_error(key, "expected a number"));
+  if constexpr (std::is_integral_v<T>) {
+    if (!j.is_number_integer() && !j.is_number_unsigned()) throw ConfigError(key_error(key, "expected an integer"));
+    const auto v = j.get<std::int64_t>();
+    if (v < static_cast<std::int64_t>(std::numeric_limits<T>::min()) ||
+        v > static_cast<std::int64_t>(std::numeric_limits<T>::max()))
+      throw ConfigError(key_error(key, "out of range"));
+    return static_cast<T>(v);
+  } else {
+    return j.get<T>();
+  }
+}
+
+std::string get_string(const json& j, const std::string& key) {
+  if (!j.is_string()) throw ConfigError(key_error(key, "expected a string"));
+  return j.get<std::string>();
+}
+
+bool get_bool(const json& j, const std::string& key) {
+  if (!j.is_boolean()) throw ConfigError(key_error(key, "expected true or false"));
+  return j.get<bool>();
+}
+
+std::chrono::milliseconds get_ms(const json& j, const std::string& key) {
+  const auto v = get_number<std::int64_t>(j, key);
+  if (v <= 0) throw ConfigError(key_error(key, "must be > 0 ms"));
+  return std::chrono::milliseconds(v);
+}
+
+void apply_station(StationAddress& s, const json& j, const std::string& key) {
+  if (!j.is_object()) throw ConfigError(key_error(key, "expected an object"));
+  for (const auto& [k, v] : j.items()) {
+    const std::string sub = key + "." + k;
+    if (k == "host") {
+      s.host = get_string(v, sub);
+    } else if (k == "port") {
+      s.port = get_number<std::uint16_t>(v, sub);
+    } else if (k == "id") {
+      s.id = get_number<std::uint8_t>(v, sub);
+    } else {
+      throw ConfigError(key_error(sub, "unknown key"));
+    }
+  }
+}
+
+template <class T>
+T parse_flag_number(std::string_view flag, std::string_view text) {
+  T value{};
+  const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), value);
+  if (ec != std::errc() || end != text.data() + text.size())
+    throw ConfigError(std::string(flag) + ": not a number: '" + std::string(text) + "'");
+  return value;
+}
+
+std::uint16_t parse_port(std::string_view flag, std::string_view text) {
+  const auto v = parse_flag_number<unsigned>(flag, text);
+  if (v > 65535) throw ConfigError(std::string(flag) + ": must be 0..65535, got " + std::string(text));
+  return static_cast<std::uint16_t>(v);
+}
+
+}  // namespace
+
+DaemonConfig::DaemonConfig() {
+  const std::array<const char*, sim::kAgentCount> names{"G", "W1", "W2", "W3", "W4"};
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    stations[i].name = names[i];
+    stations[i].role = i == sim::kGripper ? protocol::StationRole::kGripper : protocol::StationRole::kWelder;
+    stations[i].id = static_cast<std::uint8_t>(i);
+    stations[i].port = static_cast<std::uint16_t>(7500 + i);
+  }
+}
+
+DaemonConfig DaemonConfig::from_json(const json& j) {
+  if (!j.is_object()) throw ConfigError("config: expected a JSON object");
+  DaemonConfig c;
+  for (const auto& [k, v] : j.items()) {
+    if (k == "stations") {
+      if (!v.is_object()) throw ConfigError(key_error(k, "expected an object keyed G, W1..W4"));
+      for (const auto& [name, sj] : v.items()) {
+        bool found = false;
+        for (auto& s : c.stations) {
+          if (s.name == name) {
+            apply_station(s, sj, "stations." + name);
+            found = true;
+          }
+        }
+        if (!found) throw ConfigError(key_error("stations." + name, "unknown station (G, W1..W4)"));
+      }
+    } else if (k == "emulate") {
+      c.emulate = get_bool(v, k);
+    } else if (k == "time_scale") {
+      c.time_scale = get_number<double>(v, k);
+    } else if (k == "model") {
+      c.model = get_string(v, k);
+    } else if (k == "bind") {
+      c.bind = get_string(v, k);
+    } else if (k == "status_port") {
+      c.status_port = get_number<std::uint16_t>(v, k);
+    } else if (k == "twin_port") {
+      c.twin_port = get_number<std::uint16_t>(v, k);
+    } else if (k == "db") {
+      c.db = get_string(v, k);
+    } else if (k == "db_full_sync") {
+      c.db_full_sync = get_bool(v, k);
+    } else if (k == "token_file") {
+      c.token_file = get_string(v, k);
+    } else if (k == "cell") {
+      try {
+        c.cell = sim::CellParams::from_json(v);
+      } catch (const sim::ConfigError& e) {
+        throw ConfigError(std::string("config: cell: ") + e.what());
+      }
+    } else if (k == "connect_timeout_ms") {
+      c.connect_timeout = get_ms(v, k);
+    } else if (k == "request_timeout_ms") {
+      c.request_timeout = get_ms(v, k);
+    } else if (k == "backoff_min_ms") {
+      c.backoff_min = get_ms(v, k);
+    } else if (k == "backoff_max_ms") {
+      c.backoff_max = get_ms(v, k);
+    } else if (k == "client_idle_timeout_ms") {
+      c.client_idle_timeout = get_ms(v, k);
+    } else if (k == "client_write_timeout_ms") {
+      c.client_write_timeout = get_ms(v, k);
+    } else if (k == "max_line") {
+      c.max_line = get_number<std::size_t>(v, k);
+    } else if (k == "max_clients") {
+      c.max_clients = get_number<std::size_t>(v, k);
+    } else {
+      throw ConfigError(key_error(k, "unknown key"));
+    }
+  }
+  return c;
+}
+
+DaemonConfig DaemonConfig::from_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError("config: cannot read '" + path + "'");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const json j = json::parse(ss.str(), nullptr, false);
+  if (j.is_discarded()) throw ConfigError("config: '" + path + "' is not valid JSON");
+  try {
+    return from_json(j);
+  } catch (const ConfigError& e) {
+    throw ConfigError(path + ": " + e.what());
+  }
+}
+
+void DaemonConfig::validate() const {
+  if (!(time_scale > 0.0) || time_scale > station::kMaxTimeScale)
+    throw ConfigError("time_scale: must be in (0, " + std::to_string(station::kMaxTimeScale) + "]");
+  try {
+    cell.validate();
+  } catch (const sim::ConfigError& e) {
+    throw ConfigError(std::string("cell: ") + e.what());
+  }
+  for (const auto& s : stations) {
+    if (s.host.empty()) throw ConfigError("stations." + s.name + ".host: empty");
+    if (!emulate && s.port == 0) throw ConfigError("stations." + s.name + ".port: 0 needs --emulate");
+    if (s.id == protocol::kAnyStation) throw ConfigError("stations." + s.name + ".id: 255 is reserved");
+  }
+  if (backoff_min > backoff_max) throw ConfigError("backoff_min_ms: larger than backoff_max_ms");
+  if (max_line < 256) throw ConfigError("max_line: must be at least 256");
+  if (max_clients == 0) throw ConfigError("max_clients: must be at least 1");
+  if (db.empty()) throw ConfigError("db: empty path");
+  if (token_file.empty()) throw ConfigError("token_file: empty path");
+}
+
+std::chrono::nanoseconds DaemonConfig::step_period() const noexcept {
+  return std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(cell.dt / time_scale * 1e9)));
+}
+
+json DaemonConfig::to_json() const {
+  json st = json::object();
+  for (const auto& s : stations) st[s.name] = {{"host", s.host}, {"port", s.port}, {"id", s.id}};
+  return {{"stations", st},
+          {"emulate", emulate},
+          {"time_scale", time_scale},
+          {"model", model},
+          {"bind", bind},
+          {"status_port", status_port},
+          {"twin_port", twin_port},
+          {"db", db},
+          {"db_full_sync", db_full_sync},
+          {"token_file", token_file},
+          {"cell", cell.to_json()},
+          {"connect_timeout_ms", connect_timeout.count()},
+          {"request_timeout_ms", request_timeout.count()},
+          {"backoff_min_ms", backoff_min.count()},
+          {"backoff_max_ms", backoff_max.count()},
+          {"client_idle_timeout_ms", client_idle_timeout.count()},
+          {"client_write_timeout_ms", client_write_timeout.count()},
+          {"max_line", max_line},
+          {"max_clients", max_clients}};
+}
+
+const char* usage() noexcept {
+  return "usage: hbeamd [--config FILE] [--emulate] [--time-scale K] [--model FILE] [--bind ADDR]\n"
+         "              [--status-port P] [--twin-port P] [--db FILE] [--token-file FILE]\n"
+         "  --config FILE      JSON configuration (flags override it)\n"
+         "  --emulate          run the five stations in-process on loopback\n"
+         "  --time-scale K     station seconds per wall second, (0, 1000]\n"
+         "  --model FILE       learned model (falls back to the planner when it cannot be used)\n"
+         "  --bind ADDR        address of the status and twin servers (default 127.0.0.1)\n"
+         "  --status-port P    status/control port (0 = ephemeral; the bound port is logged)\n"
+         "  --twin-port P      twin stream port (0 = ephemeral)\n"
+         "  --db FILE          SQLite production record\n"
+         "  --token-file FILE  control token (created 0600 when missing)\n";
+}
+
+CommandLine parse_command_line(int argc, const char* const* argv) {
+  CommandLine cl;
+  // --config first, so that every other flag overrides the file whatever the order.
+  for (int i = 1; i < argc; ++i) {
+    if (std::string_view(argv[i]) == "--config") {
+      if (i + 1 >= argc) throw ConfigError("--config: missing value");
+      cl.config = DaemonConfig::from_file(argv[i + 1]);
+    }
+  }
+  for (int i = 1; i < argc; ++i) {
+    const std::string_view flag = argv[i];
+    if (flag == "--help" || flag == "-h") {
+      cl.help = true;
+      return cl;
+    }
+    if (flag == "--emulate") {
+      cl.config.emulate = true;
+      continue;
+    }
+    if (i + 1 >= argc) throw ConfigError(std::string(flag) + ": missing value (or unknown flag)");
+    const std::string_view value = argv[++i];
+    if (flag == "--config") {
+      // applied above
+    } else if (flag == "--time-scale") {
+      cl.config.time_scale = parse_flag_number<double>(flag, value);
+    } else if (flag == "--model") {
+      cl.config.model = std::string(value);
+    } else if (flag == "--bind") {
+      cl.config.bind = std::string(value);
+    } else if (flag == "--status-port") {
+      cl.config.status_port = parse_port(flag, value);
+    } else if (flag == "--twin-port") {
+      cl.config.twin_port = parse_port(flag, value);
+    } else if (flag == "--db") {
+      cl.config.db = std::string(value);
+    } else if (flag == "--token-file") {
+      cl.config.token_file = std::string(value);
+    } else {
+      throw ConfigError("unknown flag '" + std::string(flag) + "'");
+    }
+  }
+  cl.config.validate();
+  return cl;
+}
+
+std::string load_or_create_token(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd >= 0) {
+    std::random_device rd;
+    std::string token;
+    constexpr char kHex[] = "0123456789abcdef";
+    for (int i = 0; i < 32; ++i) token.push_back(kHex[rd() % 16]);
+    const std::string line = token + "\n";
+    const ssize_t n = ::write(fd, line.data(), line.size());
+    ::close(fd);
+    if (n != static_cast<ssize_t>(line.size())) throw ConfigError("token_file: cannot write '" + path + "'");
+    return token;
+  }
+  if (errno != EEXIST)
+    throw ConfigError("token_file: cannot create '" + path + "': " + std::strerror(errno));
+  std::ifstream in(path);
+  if (!in) throw ConfigError("token_file: cannot read '" + path + "'");
+  std::string token;
+  std::getline(in, token);
+  while (!token.empty() && (token.back() == '\r' || token.back() == ' ')) token.pop_back();
+  if (token.empty()) throw ConfigError("token_file: '" + path + "' is empty");
+  return token;
+}
+
+}  // namespace hbeam::daemon

@@ -1,0 +1,11 @@
+find_package(SQLite3 REQUIRED)
+
+hbeam_add_test(test_daemon
+  SOURCES
+    daemon_config_test.cpp
+    production_record_test.cpp
+    daemon_integration_test.cpp
+    hbeamd_process_test.cpp
+  LIBS hbeam::daemon SQLite::SQLite3)
+add_dependencies(test_daemon hbeamd)
+target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>")

@@ -1,0 +1,114 @@
+// hbeamd's configuration: JSON keys, flags overriding the file, clear errors, the token file.
+
+#include "hbeam/daemon/daemon_config.hpp"
+
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <fstream>
+
+#include "test_support.hpp"
+
+namespace hbeam::daemon {
+namespace {
+
+using nlohmann::json;
+
+std::string error_of(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+CommandLine parse(const std::vector<std::string>& args) {
+  std::vector<const char*> argv{"hbeamd"};
+  for (const auto& a : args) argv.push_back(a.c_str());
+  return parse_command_line(static_cast<int>(argv.size()), argv.data());
+}
+
+TEST(DaemonConfig, DefaultsBindLoopbackAndStationsInOrder) {
+  const DaemonConfig c;
+  EXPECT_EQ(c.bind, "127.0.0.1");
+  EXPECT_EQ(c.stations[0].name, "G");
+  EXPECT_EQ(c.stations[0].role, protocol::StationRole::kGripper);
+  EXPECT_EQ(c.stations[3].name, "W3");
+  EXPECT_EQ(c.stations[3].id, 3);
+  EXPECT_EQ(c.stations[3].role, protocol::StationRole::kWelder);
+  EXPECT_EQ(c.stations[4].port, 7504);
+  // 0.1 s at a time scale of 50 is 2 ms.
+  DaemonConfig fast;
+  fast.time_scale = 50.0;
+  EXPECT_EQ(fast.step_period(), std::chrono::milliseconds(2));
+}
+
+TEST(DaemonConfig, JsonKeysAndErrorsNamingThem) {
+  const auto c = DaemonConfig::from_json(json::parse(
+      R"({"stations": {"W2": {"host": "10.0.0.7", "port": 9002}}, "time_scale": 5, "status_port": 0,
+          "cell": {"beam_length": 9.0}, "request_timeout_ms": 250})"));
+  EXPECT_EQ(c.stations[2].host, "10.0.0.7");
+  EXPECT_EQ(c.stations[2].port, 9002);
+  EXPECT_EQ(c.stations[1].port, 7501);
+  EXPECT_DOUBLE_EQ(c.time_scale, 5.0);
+  EXPECT_EQ(c.status_port, 0);
+  EXPECT_DOUBLE_EQ(c.cell.beam_length, 9.0);
+  EXPECT_EQ(c.request_timeout, std::chrono::milliseconds(250));
+
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"colour": 1})")); }).find("colour"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"status_port": 70000})")); })
+                .find("status_port"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"stations": {"W9": {}}})")); }).find("W9"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"cell": {"dt": -1}})")); }).find("cell"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"emulate": "yes"})")); }).find("emulate"),
+            std::string::npos);
+}
+
+TEST(DaemonConfig, FlagsOverrideTheFileWhateverTheOrder) {
+  test::TempDir dir;
+  const std::string file = dir.file("hbeamd.json");
+  std::ofstream(file) << R"({"status_port": 9100, "time_scale": 2, "db": "/var/a.db"})";
+  const auto cl = parse({"--status-port", "0", "--config", file, "--emulate", "--time-scale", "40"});
+  EXPECT_EQ(cl.config.status_port, 0);
+  EXPECT_DOUBLE_EQ(cl.config.time_scale, 40.0);
+  EXPECT_EQ(cl.config.db, "/var/a.db");
+  EXPECT_TRUE(cl.config.emulate);
+  EXPECT_TRUE(parse({"--help"}).help);
+
+  EXPECT_NE(error_of([] { (void)parse({"--status-port", "x1"}); }).find("--status-port"), std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--twin-port", "65536"}); }).find("--twin-port"), std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--frobnicate", "1"}); }).find("--frobnicate"), std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--time-scale", "0"}); }).find("time_scale"), std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--time-scale", "2000"}); }).find("time_scale"), std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--db"}); }).find("--db"), std::string::npos);
+  EXPECT_NE(error_of([&] { (void)parse({"--config", dir.file("missing.json")}); }).find("missing.json"),
+            std::string::npos);
+  std::ofstream(dir.file("bad.json")) << "{nope";
+  EXPECT_NE(error_of([&] { (void)parse({"--config", dir.file("bad.json")}); }).find("not valid JSON"),
+            std::string::npos);
+}
+
+TEST(DaemonConfig, TokenFileIsCreatedPrivateAndThenReused) {
+  test::TempDir dir;
+  const std::string path = dir.file("token");
+  const std::string first = load_or_create_token(path);
+  EXPECT_EQ(first.size(), 32U);
+  struct stat st {};
+  ASSERT_EQ(::stat(path.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 0777, 0600U);
+  EXPECT_EQ(load_or_create_token(path), first);
+  std::ofstream(dir.file("mine")) << "s3cret\n";
+  EXPECT_EQ(load_or_create_token(dir.file("mine")), "s3cret");
+  std::ofstream(dir.file("empty")) << "";
+  EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("empty")); }).find("empty"), std::string::npos);
+  EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("no/such/dir/token")); }).find("token_file"),
+            std::string::npos);
+}
+
+}  // namespace
+}  // namespace hbeam::daemon

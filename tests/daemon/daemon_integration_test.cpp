@@ -1,0 +1,235 @@
+// hbeamd in-process with its five emulated stations over loopback TCP: whole jobs, the control
+// protocol's refusals, and resuming from the production record after a restart.
+
+#include "hbeam/daemon/daemon.hpp"  // first: Asio headers
+
+#include <gtest/gtest.h>
+
+#include <map>
+#include <memory>
+#include <thread>
+
+#include "hbeam/sim/cell_rules.hpp"
+#include "hbeam/sim/job_generator.hpp"
+#include "test_support.hpp"
+
+namespace hbeam::daemon {
+namespace {
+
+using nlohmann::json;
+using test::LineClient;
+using test::query;
+using test::TempDir;
+using test::wait_status;
+using namespace std::chrono_literals;
+
+DaemonConfig test_config(const TempDir& dir) {
+  DaemonConfig c;
+  c.emulate = true;
+  c.time_scale = 50.0;
+  c.status_port = 0;
+  c.twin_port = 0;
+  c.db = dir.file("record.db");
+  c.token_file = dir.file("token");
+  c.max_line = 1024;
+  return c;
+}
+
+/// A daemon running on its own thread; stopped (as by SIGTERM) and joined at destruction.
+class RunningDaemon {
+ public:
+  explicit RunningDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
+    thread_ = std::thread([this] { exit_code_ = daemon_->run(); });
+  }
+  ~RunningDaemon() { stop(); }
+  RunningDaemon(const RunningDaemon&) = delete;
+  RunningDaemon& operator=(const RunningDaemon&) = delete;
+  int stop() {
+    if (thread_.joinable()) {
+      daemon_->request_stop();
+      thread_.join();
+    }
+    return exit_code_;
+  }
+  Daemon& operator*() { return *daemon_; }
+  Daemon* operator->() { return daemon_.get(); }
+
+ private:
+  std::unique_ptr<Daemon> daemon_;
+  std::thread thread_;
+  int exit_code_ = -1;
+};
+
+bool idle_with_done_job(const json& s) {
+  return s["state"] == "idle" && s["job"].is_null() && s["last_job"].is_object();
+}
+
+std::map<int, int> count_events(const std::string& db, const std::string& kind) {
+  std::map<int, int> n;
+  for (const auto& row : query(db, "SELECT plate FROM events WHERE kind='" + kind + "'")) ++n[std::stoi(row[0])];
+  return n;
+}
+
+TEST(DaemonIntegration, WholeJobWeldsEveryPlateExactlyOnce) {
+  TempDir dir;
+  const DaemonConfig cfg = test_config(dir);
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  // The stations come up over TCP and are brought to OPERATIONAL.
+  auto s = wait_status(
+      c,
+      [](const json& st) {
+        for (const auto& r : st["robots"])
+          if (r["state"] != "OPERATIONAL") return false;
+        return true;
+      },
+      20s);
+  ASSERT_TRUE(s);
+  ASSERT_EQ((*s)["state"], "idle");
+
+  constexpr std::size_t kPlates = 6;
+  constexpr std::uint64_t kSeed = 7;
+  auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", kSeed}, {"token", d->token()}});
+  ASSERT_TRUE(r);
+  ASSERT_TRUE((*r)["ok"].get<bool>()) << r->dump();
+  const sim::Job job = sim::generate_job(kPlates, kSeed, cfg.cell);
+  const int lb = sim::lower_bound_steps(cfg.cell, job);
+  EXPECT_EQ((*r)["result"]["lb_steps"], lb);
+
+  s = wait_status(c, idle_with_done_job, 90s);
+  ASSERT_TRUE(s);
+  ASSERT_TRUE(idle_with_done_job(*s)) << s->dump();
+  const json last = (*s)["last_job"];
+  EXPECT_EQ(last["status"], "done");
+  EXPECT_GE(last["makespan_steps"].get<int>(), lb);
+  EXPECT_EQ(d.stop(), 0);
+
+  // The record: the job's plates, every one done exactly once, by G and a welder of its side.
+  const auto plates = query(cfg.db, "SELECT idx, side, y, status, gripper, welder FROM plates ORDER BY idx");
+  ASSERT_EQ(plates.size(), kPlates);
+  for (std::size_t i = 0; i < kPlates; ++i) {
+    EXPECT_EQ(std::stoi(plates[i][1]), job[i].side);
+    EXPECT_NEAR(std::stod(plates[i][2]), job[i].y, 1e-12);  // SQLite prints REAL with 15 digits
+    EXPECT_EQ(plates[i][3], "done");
+    EXPECT_EQ(plates[i][4], "G");
+    const std::string& w = plates[i][5];
+    if (job[i].side == 0)
+      EXPECT_TRUE(w == "W1" || w == "W2") << w;
+    else
+      EXPECT_TRUE(w == "W3" || w == "W4") << w;
+  }
+  const auto done = count_events(cfg.db, "plate.done");
+  const auto started = count_events(cfg.db, "plate.start");
+  ASSERT_EQ(done.size(), kPlates);
+  for (const auto& [plate, n] : done) EXPECT_EQ(n, 1) << "plate " << plate;
+  for (const auto& [plate, n] : started) EXPECT_EQ(n, 1) << "plate " << plate;
+  const auto jobs = query(cfg.db, "SELECT status, makespan_steps, lb_steps FROM jobs");
+  ASSERT_EQ(jobs.size(), 1U);
+  EXPECT_EQ(jobs[0][0], "done");
+  EXPECT_EQ(std::stoi(jobs[0][1]), last["makespan_steps"].get<int>());
+  EXPECT_EQ(std::stoi(jobs[0][2]), lb);
+}
+
+TEST(DaemonIntegration, BadRequestsAreRefusedAndTheConnectionStaysUsable) {
+  TempDir dir;
+  const DaemonConfig cfg = test_config(dir);
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  auto expect_error = [&](const std::string& line, const std::string& what) {
+    const auto r = c.raw(line);
+    ASSERT_TRUE(r) << "no reply to " << line.substr(0, 80);
+    EXPECT_FALSE((*r)["ok"].get<bool>()) << line.substr(0, 80);
+    EXPECT_NE((*r)["error"].get<std::string>().find(what), std::string::npos) << r->dump();
+  };
+  expect_error("{not json", "malformed");
+  expect_error("[1, 2]", "object");
+  expect_error(R"({"x": 1})", "cmd");
+  expect_error(R"({"cmd": "dance"})", "unknown command");
+  expect_error(R"({"cmd": "job.start", "count": 3, "seed": 1})", "token");
+  expect_error(R"({"cmd": "job.start", "count": 3, "seed": 1, "token": "wrong"})", "token");
+  expect_error(R"({"cmd": "estop", "token": 12})", "token");
+  expect_error(std::string(5000, 'x'), "too long");
+  const std::string tok = d->token();
+  expect_error(json{{"cmd", "job.start"}, {"count", 0}, {"token", tok}}.dump(), "count");
+  expect_error(json{{"cmd", "job.start"}, {"count", 2}, {"plates", json::array()}, {"token", tok}}.dump(), "either");
+  expect_error(json{{"cmd", "job.start"}, {"plates", {{{"side", 2}, {"y", 1.0}}}}, {"token", tok}}.dump(), "bad job");
+  expect_error(json{{"cmd", "job.pause"}, {"token", tok}}.dump(), "no running job");
+  expect_error(json{{"cmd", "reset"}, {"token", tok}}.dump(), "no fault");
+
+  // Same connection, still answering; the cell untouched.
+  const auto st = c.request({{"cmd", "status"}});
+  ASSERT_TRUE(st);
+  EXPECT_TRUE((*st)["ok"].get<bool>());
+  EXPECT_EQ((*st)["result"]["state"], "idle");
+  EXPECT_TRUE((*st)["result"]["job"].is_null());
+  EXPECT_TRUE(query(cfg.db, "SELECT id FROM jobs").empty());
+  const auto h = c.request({{"cmd", "history"}});
+  ASSERT_TRUE(h);
+  EXPECT_TRUE((*h)["result"]["jobs"].empty());
+
+  // An emergency stop with the token latches a fault; reset clears it.
+  auto r = c.request({{"cmd", "estop"}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>());
+  auto s = wait_status(c, [](const json& x) { return x["state"] == "fault"; }, 10s);
+  ASSERT_TRUE(s);
+  EXPECT_EQ((*s)["fault"]["code"], "estop");
+  expect_error(json{{"cmd", "job.start"}, {"count", 2}, {"seed", 1}, {"token", tok}}.dump(), "fault");
+  r = c.request({{"cmd", "reset"}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
+  s = wait_status(c, [](const json& x) { return x["state"] == "idle"; }, 10s);
+  ASSERT_TRUE(s);
+  EXPECT_EQ(query(cfg.db, "SELECT code FROM faults WHERE cleared_at IS NOT NULL").size(), 1U);
+}
+
+TEST(DaemonIntegration, RestartResumesFromTheRecordWithoutRedoingAPlate) {
+  TempDir dir;
+  const DaemonConfig cfg = test_config(dir);
+  constexpr std::size_t kPlates = 8;
+  std::vector<std::vector<std::string>> done_before;
+  {
+    RunningDaemon d(cfg);
+    LineClient c;
+    ASSERT_TRUE(c.connect(d->status_port()));
+    auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 3}, {"token", d->token()}});
+    ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
+    auto s = wait_status(
+        c, [](const json& x) { return x["job"].is_object() && x["job"]["plates_done"].get<int>() >= 3; }, 90s);
+    ASSERT_TRUE(s && (*s)["job"].is_object()) << (s ? s->dump() : "");
+    EXPECT_EQ(d.stop(), 0);  // as on SIGTERM, mid-job
+    done_before = query(cfg.db, "SELECT idx, done_at FROM plates WHERE status='done' ORDER BY idx");
+    ASSERT_GE(done_before.size(), 3U);
+    ASSERT_LT(done_before.size(), kPlates);
+    EXPECT_EQ(query(cfg.db, "SELECT status FROM jobs")[0][0], "running");
+  }
+  {
+    RunningDaemon d(cfg);
+    LineClient c;
+    ASSERT_TRUE(c.connect(d->status_port()));
+    auto s = wait_status(c, idle_with_done_job, 90s);
+    ASSERT_TRUE(s);
+    ASSERT_TRUE(idle_with_done_job(*s)) << s->dump();
+    EXPECT_EQ((*s)["last_job"]["status"], "done");
+    EXPECT_EQ(d.stop(), 0);
+  }
+  // Every plate done once; the plates done before the restart kept their completion.
+  EXPECT_EQ(query(cfg.db, "SELECT idx FROM plates WHERE status='done'").size(), kPlates);
+  const auto done = count_events(cfg.db, "plate.done");
+  ASSERT_EQ(done.size(), kPlates);
+  for (const auto& [plate, n] : done) EXPECT_EQ(n, 1) << "plate " << plate;
+  for (const auto& row : done_before) {
+    const auto now = query(cfg.db, "SELECT done_at FROM plates WHERE idx=" + row[0]);
+    EXPECT_EQ(now[0][0], row[1]) << "plate " << row[0];
+    // Never started again after it was done.
+    const auto later = query(cfg.db, "SELECT e.id FROM events e, events d WHERE e.kind='plate.start' AND "
+                                     "d.kind='plate.done' AND e.plate=" + row[0] + " AND d.plate=" + row[0] +
+                                     " AND e.id > d.id");
+    EXPECT_TRUE(later.empty()) << "plate " << row[0];
+  }
+  EXPECT_EQ(query(cfg.db, "SELECT id FROM events WHERE kind='job.resume'").size(), 1U);
+  EXPECT_EQ(query(cfg.db, "SELECT status FROM jobs")[0][0], "done");
+}
+
+}  // namespace
+}  // namespace hbeam::daemon

@@ -1,0 +1,173 @@
+// The hbeamd program itself: SIGTERM shuts it down cleanly (exit 0, stations left SAFE, record
+// closed); SIGKILL mid-job and a restart resume the job from the record.
+
+#include "hbeam/station/detail/asio.hpp"  // first: see there
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+#include <map>
+#include <regex>
+#include <sstream>
+
+#include "test_support.hpp"
+
+namespace hbeam::daemon {
+namespace {
+
+using nlohmann::json;
+using test::LineClient;
+using test::query;
+using test::TempDir;
+using test::wait_status;
+using namespace std::chrono_literals;
+
+/// hbeamd as a child process writing its log to a file.
+class Process {
+ public:
+  Process(const std::vector<std::string>& args, const std::string& log) : log_(log) {
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      std::FILE* f = std::freopen(log.c_str(), "w", stdout);
+      if (f == nullptr || ::dup2(::fileno(stdout), 2) < 0) ::_exit(126);
+      std::vector<char*> argv;
+      std::string exe = HBEAMD_PATH;
+      argv.push_back(exe.data());
+      std::vector<std::string> copy = args;
+      for (auto& a : copy) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      ::execv(exe.c_str(), argv.data());
+      ::_exit(127);
+    }
+  }
+  ~Process() {
+    if (pid_ > 0 && !reaped_) {
+      ::kill(pid_, SIGKILL);
+      (void)wait_exit(5s);
+    }
+  }
+  Process(const Process&) = delete;
+  Process& operator=(const Process&) = delete;
+
+  /// The status port the daemon logged, once it has.
+  [[nodiscard]] std::optional<std::uint16_t> status_port(std::chrono::seconds deadline) const {
+    const std::regex re("status on [0-9.]+:([0-9]+)");
+    const auto end = std::chrono::steady_clock::now() + deadline;
+    while (std::chrono::steady_clock::now() < end) {
+      std::ifstream in(log_);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      const std::string text = ss.str();
+      std::smatch m;
+      if (std::regex_search(text, m, re)) return static_cast<std::uint16_t>(std::stoi(m[1]));
+      std::this_thread::sleep_for(20ms);
+    }
+    return std::nullopt;
+  }
+  void signal(int sig) const { ::kill(pid_, sig); }
+  /// The exit status (WEXITSTATUS, or 128 + signal), or nullopt past the deadline.
+  [[nodiscard]] std::optional<int> wait_exit(std::chrono::seconds deadline) {
+    const auto end = std::chrono::steady_clock::now() + deadline;
+    while (std::chrono::steady_clock::now() < end) {
+      int status = 0;
+      const pid_t r = ::waitpid(pid_, &status, WNOHANG);
+      if (r == pid_) {
+        reaped_ = true;
+        if (WIFEXITED(status)) return WEXITSTATUS(status);
+        if (WIFSIGNALED(status)) return 128 + WTERMSIG(status);
+        return -1;
+      }
+      std::this_thread::sleep_for(10ms);
+    }
+    return std::nullopt;
+  }
+  [[nodiscard]] std::string log() const {
+    std::ifstream in(log_);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }
+
+ private:
+  std::string log_;
+  pid_t pid_ = -1;
+  bool reaped_ = false;
+};
+
+std::vector<std::string> args_for(const TempDir& dir) {
+  return {"--emulate", "--time-scale", "50", "--status-port", "0", "--twin-port", "0",
+          "--db", dir.file("record.db"), "--token-file", dir.file("token")};
+}
+
+std::string read_token(const TempDir& dir) {
+  std::ifstream in(dir.file("token"));
+  std::string t;
+  std::getline(in, t);
+  return t;
+}
+
+TEST(HbeamdProcess, SigtermShutsDownCleanly) {
+  TempDir dir;
+  Process p(args_for(dir), dir.file("log"));
+  const auto port = p.status_port(20s);
+  ASSERT_TRUE(port) << p.log();
+  LineClient c;
+  ASSERT_TRUE(c.connect(*port));
+  ASSERT_TRUE(wait_status(c, [](const json& s) { return s["robots"][0]["state"] == "OPERATIONAL"; }, 20s));
+  auto r = c.request({{"cmd", "job.start"}, {"count", 4}, {"seed", 2}, {"token", read_token(dir)}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>());
+  p.signal(SIGTERM);
+  const auto code = p.wait_exit(20s);
+  ASSERT_TRUE(code) << p.log();
+  EXPECT_EQ(*code, 0) << p.log();
+  EXPECT_NE(p.log().find("hbeamd: stopped"), std::string::npos);
+  // The record is readable and the job is still there to resume.
+  EXPECT_EQ(query(dir.file("record.db"), "SELECT status FROM jobs")[0][0], "running");
+}
+
+TEST(HbeamdProcess, SigkillMidJobThenRestartResumesFromTheRecord) {
+  TempDir dir;
+  constexpr int kPlates = 8;
+  std::size_t done_at_kill = 0;
+  {
+    Process p(args_for(dir), dir.file("log1"));
+    const auto port = p.status_port(20s);
+    ASSERT_TRUE(port) << p.log();
+    LineClient c;
+    ASSERT_TRUE(c.connect(*port));
+    auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 11}, {"token", read_token(dir)}});
+    ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "");
+    auto s = wait_status(
+        c, [](const json& x) { return x["job"].is_object() && x["job"]["plates_done"].get<int>() >= 2; }, 90s);
+    ASSERT_TRUE(s && (*s)["job"].is_object());
+    p.signal(SIGKILL);
+    const auto code = p.wait_exit(10s);
+    ASSERT_TRUE(code);
+    EXPECT_EQ(*code, 128 + SIGKILL);
+    done_at_kill = query(dir.file("record.db"), "SELECT idx FROM plates WHERE status='done'").size();
+    EXPECT_GE(done_at_kill, 2U);
+  }
+  Process p(args_for(dir), dir.file("log2"));
+  const auto port = p.status_port(20s);
+  ASSERT_TRUE(port) << p.log();
+  LineClient c;
+  ASSERT_TRUE(c.connect(*port));
+  auto s = wait_status(c, [](const json& x) { return x["state"] == "idle" && x["last_job"].is_object(); }, 90s);
+  ASSERT_TRUE(s && (*s)["last_job"].is_object()) << p.log();
+  EXPECT_EQ((*s)["last_job"]["status"], "done");
+  p.signal(SIGTERM);
+  ASSERT_TRUE(p.wait_exit(20s));
+  const std::string db = dir.file("record.db");
+  EXPECT_EQ(query(db, "SELECT idx FROM plates WHERE status='done'").size(), static_cast<std::size_t>(kPlates));
+  std::map<std::string, int> done;
+  for (const auto& row : query(db, "SELECT plate FROM events WHERE kind='plate.done'")) ++done[row[0]];
+  EXPECT_EQ(done.size(), static_cast<std::size_t>(kPlates));
+  for (const auto& [plate, n] : done) EXPECT_EQ(n, 1) << "plate " << plate;
+  EXPECT_NE(p.log().find("resuming from the record"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace hbeam::daemon
