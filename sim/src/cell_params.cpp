@@ -62,6 +62,9 @@ void read_object(const nlohmann::json& json, const std::string& prefix,
 
 }  // namespace
 
+// Longest step count any parameter may imply.
+constexpr int kMaxStepLimit = 10'000'000;
+
 void CellParams::validate() const {
   require_positive(beam_length, "beam_length");
   require_positive(safe_separation, "safe_separation");
@@ -72,7 +75,19 @@ void CellParams::validate() const {
   require(rivet_weld_steps >= 1, "rivet_weld_steps", "must be at least 1", rivet_weld_steps);
   require(grip_steps >= 1, "grip_steps", "must be at least 1", grip_steps);
   require_positive(arrival_tolerance, "arrival_tolerance");
-  require(max_steps >= 1, "max_steps", "must be at least 1", max_steps);
+  require(max_steps >= 1 && max_steps <= kMaxStepLimit, "max_steps",
+          "must be between 1 and " + std::to_string(kMaxStepLimit), max_steps);
+  // Bounds that keep every step count the rules derive within int (a fuzzer found the overflow).
+  require(beam_length <= 1000.0, "beam_length", "must be at most 1000 m", beam_length);
+  require(dt <= 10.0, "dt", "must be at most 10 s", dt);
+  require(beam_length / (gripper_speed * dt) <= kMaxStepLimit, "gripper_speed",
+          "is too slow: crossing the beam would take more than " + std::to_string(kMaxStepLimit) + " steps",
+          gripper_speed);
+  require(beam_length / (welder_speed * dt) <= kMaxStepLimit, "welder_speed",
+          "is too slow: crossing the beam would take more than " + std::to_string(kMaxStepLimit) + " steps",
+          welder_speed);
+  require(rivet_weld_steps <= kMaxStepLimit, "rivet_weld_steps", "is too large", rivet_weld_steps);
+  require(grip_steps <= kMaxStepLimit, "grip_steps", "is too large", grip_steps);
   require_non_negative(min_plate_spacing, "min_plate_spacing");
   // Two plates on a beam must never both be "arrived at" from one position.
   require(2.0 * arrival_tolerance <= min_plate_spacing + 1e-9, "arrival_tolerance",

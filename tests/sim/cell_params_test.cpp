@@ -68,6 +68,16 @@ TEST(CellParams, BadValuesNameTheKey) {
   EXPECT_THAT(error_of({{"reward", {{"step_penalty", -1.0}}}}), HasSubstr("'reward.step_penalty'"));
 }
 
+TEST(CellParams, ValuesWhoseStepCountsOverflowAreRefused) {
+  // Found by cell_params_fuzzer: a 3e41 m beam made the lower bound's step count overflow int.
+  EXPECT_THAT(error_of({{"beam_length", 3e41}}), HasSubstr("'beam_length' must be at most 1000 m"));
+  EXPECT_THAT(error_of({{"welder_speed", 1e-9}}), HasSubstr("'welder_speed' is too slow"));
+  EXPECT_THAT(error_of({{"dt", 1e-12}}), HasSubstr("'gripper_speed' is too slow"));
+  EXPECT_THAT(error_of({{"dt", 60.0}}), HasSubstr("'dt' must be at most 10 s"));
+  EXPECT_THAT(error_of({{"max_steps", 20'000'000}}), HasSubstr("'max_steps' must be between 1 and"));
+  EXPECT_THAT(error_of({{"max_steps", 2'000'000'000}}), HasSubstr("'max_steps' is out of range"));
+}
+
 TEST(CellParams, UnknownKeysAreErrors) {
   EXPECT_THAT(error_of({{"beam_lenght", 8.0}}), HasSubstr("unknown cell parameter 'beam_lenght'"));
   EXPECT_THAT(error_of({{"reward", {{"bonus", 1.0}}}}), HasSubstr("unknown cell parameter 'reward.bonus'"));
