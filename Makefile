@@ -34,12 +34,9 @@ build: deps configure
 test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS) --timeout 300
 
-# Until the daemon lands: the evaluator on the sample jobs and on the paper's five groups.
+# hbeamd with its emulated stations, one 8-plate job run by hbeamctl, its result, a clean SIGTERM.
 demo: build
-	$(BUILD)/bin/hbeam-eval --policy fixed --job examples/sample_jobs.json
-	$(BUILD)/bin/hbeam-eval --policy planner --job examples/sample_jobs.json
-	$(BUILD)/bin/hbeam-eval --policy fixed --plates 6-10 --jobs 200 --seed 1
-	$(BUILD)/bin/hbeam-eval --policy planner --plates 6-10 --jobs 200 --seed 1
+	scripts/demo.sh $(BUILD)
 
 bench: build
 	$(BUILD)/bin/hbeam-bench-sim

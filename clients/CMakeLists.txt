@@ -17,8 +17,20 @@ target_link_libraries(hbeam-station PRIVATE hbeam::station spdlog::spdlog hbeam:
 if(HBEAM_BUILD_BENCHMARKS)
   find_package(PkgConfig REQUIRED)
   pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus)
-  add_executable(hbeam-bench hbeam_bench_main.cpp bench_rtt.cpp)
+  add_executable(hbeam-bench hbeam_bench_main.cpp bench_rtt.cpp bench_tick.cpp)
   target_compile_definitions(hbeam-bench PRIVATE HBEAM_BENCH_NO_MAIN)
   target_link_libraries(hbeam-bench PRIVATE hbeam::policy hbeam::station spdlog::spdlog PkgConfig::LIBMODBUS
                                             hbeam::options)
+  target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
+  # fanout: an in-process hbeamd with twin clients (a benchmark may use the daemon library).
+  target_sources(hbeam-bench PRIVATE bench_fanout.cpp)
+  target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
 endif()
+
+# hbeamctl: the operator's JSON-lines client of hbeamd (Asio from the station headers, no daemon internals).
+add_executable(hbeamctl hbeamctl_main.cpp)
+target_link_libraries(hbeamctl PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)
+
+# hbeam-twin: the digital-twin client of hbeamd's twin stream (Asio from the station headers, no daemon internals).
+add_executable(hbeam-twin hbeam_twin_main.cpp)
+target_link_libraries(hbeam-twin PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)

@@ -20,12 +20,16 @@
 #include "hbeam/sim/planner.hpp"
 
 int run_rtt_bench(int argc, char** argv);  // clients/bench_rtt.cpp
+int bench_fanout_main(int argc, char** argv);  // clients/bench_fanout.cpp
+int bench_tick_main(int argc, char** argv);  // clients/bench_tick.cpp
 
 namespace {
 
 constexpr const char* kUsage =
     "usage: hbeam-bench decision [--model FILE] [--decisions N] [--json]\n"
-    "       hbeam-bench rtt [--requests N] [--json]\n";
+    "       hbeam-bench rtt [--requests N] [--json]\n"
+    "       hbeam-bench fanout [--clients N] [--seconds S] [--json]\n"
+    "       hbeam-bench tick [--steps N] [--json]\n";
 
 // Pins the process to one core, so that a decision is measured on one core as the daemon runs it.
 bool pin_to_one_core() {
@@ -127,6 +131,8 @@ int main(int argc, char** argv) {
   const std::string command = argv[1];
   if (command == "decision") return run_decision_bench(argc - 1, argv + 1);
   if (command == "rtt") return run_rtt_bench(argc - 1, argv + 1);
+  if (command == "fanout") return bench_fanout_main(argc - 1, argv + 1);
+  if (command == "tick") return bench_tick_main(argc - 1, argv + 1);
   std::cerr << "hbeam-bench: unknown benchmark '" << command << "'\n" << kUsage;
   return 2;
 }

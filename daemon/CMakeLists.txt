@@ -13,6 +13,7 @@ hbeam_add_module(daemon
     src/production_record.cpp
     src/station_link.cpp
     src/status_server.cpp
+    src/twin_server.cpp
   PUBLIC_DEPS hbeam::sim hbeam::policy hbeam::station nlohmann_json::nlohmann_json Boost::headers
               Threads::Threads
   PRIVATE_DEPS SQLite::SQLite3 PkgConfig::LIBSYSTEMD spdlog::spdlog)

@@ -84,6 +84,7 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
   controller_ = make_controller(use_learned_);
   read_latency_us_.reserve(kLatencyRing);
   decide_latency_us_.reserve(kLatencyRing);
+  step_latency_us_.reserve(kLatencyRing);
 }
 
 Cell::~Cell() {
@@ -222,6 +223,7 @@ void Cell::on_reads_done() {
     if (!ok) return;  // a link failed: on_link_down handles it
   ++loop_steps_;
   const std::uint32_t read_us = micros_since(read_started_);
+  last_read_us_ = read_us;
   if (read_latency_us_.size() < kLatencyRing)
     read_latency_us_.push_back(read_us);
   else
@@ -379,6 +381,12 @@ void Cell::advance_job() {
     decide_latency_us_.push_back(decide_us);
   else
     decide_latency_us_[decide_latency_next_++ % kLatencyRing] = decide_us;
+  const std::uint32_t step_us = micros_since(read_started_);
+  if (step_latency_us_.size() < kLatencyRing)
+    step_latency_us_.push_back(step_us);
+  else
+    step_latency_us_[step_latency_next_++ % kLatencyRing] = step_us;
+  if (step_observer_) step_observer_({last_read_us_, decide_us, step_us});
 
   ++j.step;
   if (j.step % kLookaheadEverySteps == 0) run_lookahead(false);
@@ -674,7 +682,10 @@ void Cell::set_operational_all() {
 }
 
 void Cell::on_link_up(std::size_t i, const p::StateReply& st) {
+  // A station whose clock went back was restarted: a program it was running is lost, not done.
+  const bool restarted = seen_[i] && st.station_time_us < live_[i].station_time_us;
   live_[i] = st;
+  if (restarted && job_) forget_lost_programs(i);
   if (st.state == p::StationState::kFault && mode_ != Mode::kFault)
     latch_fault("station_fault", config_.stations[i].name + ": " + std::string(p::to_string(st.fault)));
   if ((mode_ == Mode::kIdle || mode_ == Mode::kRunning) && st.state == p::StationState::kSafe) {
@@ -683,6 +694,25 @@ void Cell::on_link_up(std::size_t i, const p::StateReply& st) {
                     [this, i](std::error_code, p::TransitionReply) { op_requested_[i] = false; });
   }
   emit({{"event", "link.up"}, {"station", config_.stations[i].name}});
+}
+
+void Cell::forget_lost_programs(std::size_t i) {
+  ActiveJob& j = *job_;
+  const bool coop = j.g == GPhase::kSnapping || j.g == GPhase::kCooperating;
+  bool lost = false;
+  if (i == sim::kGripper && (j.g_slot == Slot::kSent || j.g_slot == Slot::kRunning)) {
+    j.g_slot = Slot::kIdle;  // grip again at home, or rivet again at the plate
+    lost = true;
+  }
+  if (coop && static_cast<int>(i) == j.coop_welder && (j.w_slot == Slot::kSent || j.w_slot == Slot::kRunning)) {
+    j.w_slot = Slot::kIdle;
+    lost = true;
+  }
+  if (lost && j.g == GPhase::kCooperating) j.g = GPhase::kSnapping;  // meet at the plate and start again
+  if (lost) {
+    j.generation = ++job_generation_;  // replies of the lost programs are stale
+    spdlog::warn("job {}: station {} restarted; its program is run again", j.id, config_.stations[i].name);
+  }
 }
 
 void Cell::on_link_down(std::size_t i, std::error_code ec) {
@@ -740,7 +770,10 @@ json Cell::status() const {
             {"time_scale", config_.time_scale},
             {"robots", robots},
             {"last_job", last_job_},
-            {"latency", {{"read_five", percentiles(read_latency_us_)}, {"decide", percentiles(decide_latency_us_)}}}};
+            {"latency",
+             {{"read_five", percentiles(read_latency_us_)},
+              {"decide", percentiles(decide_latency_us_)},
+              {"step", percentiles(step_latency_us_)}}}};
   if (job_) {
     const ActiveJob& a = *job_;
     int in_progress = a.coop_plate >= 0 ? 1 : 0;
@@ -780,7 +813,10 @@ json Cell::metrics() const {
           {"faults_latched", faults_latched_},
           {"lookaheads", lookaheads_},
           {"links", links},
-          {"latency", {{"read_five", percentiles(read_latency_us_)}, {"decide", percentiles(decide_latency_us_)}}}};
+          {"latency",
+             {{"read_five", percentiles(read_latency_us_)},
+              {"decide", percentiles(decide_latency_us_)},
+              {"step", percentiles(step_latency_us_)}}}};
 }
 
 json Cell::history(int limit) {

@@ -8,6 +8,7 @@
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/status_server.hpp"
+#include "hbeam/daemon/twin_server.hpp"
 #include "hbeam/station/station_server.hpp"
 
 namespace hbeam::daemon {
@@ -69,15 +70,42 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   const tcp::endpoint status_ep(parse_address(config_.bind, "bind"), config_.status_port);
   try {
     status_ = std::make_unique<StatusServer>(io_, status_ep, so, [this](std::string_view line) {
-      return handle_control_request(*cell_, token_, line);
+      nlohmann::json reply = handle_control_request(*cell_, token_, line);
+      // The twin server's counters join the cell's metrics.
+      if (twin_ && line.find("metrics") != std::string_view::npos && reply.value("ok", false) &&
+          reply["result"].is_object() && reply["result"].contains("loop_steps"))
+        reply["result"]["twin"] = twin_->metrics();
+      return reply;
     });
   } catch (const boost::system::system_error& e) {
     throw ConfigError("status_port: cannot listen on " + config_.bind + ":" + std::to_string(config_.status_port) +
                       ": " + e.code().message());
   }
   status_port_ = status_->local_endpoint().port();
-  spdlog::info("hbeamd: status on {}:{}, time scale {}, controller {}, record '{}'", config_.bind, status_port_,
-               config_.time_scale, cell_->controller_name(), config_.db);
+
+  TwinServer::Options to;
+  to.telemetry_period = telemetry_period(config_.telemetry_hz, config_.time_scale);
+  to.max_clients = config_.twin_max_clients;
+  to.max_line = config_.max_line;
+  to.write_timeout = config_.client_write_timeout;
+  const tcp::endpoint twin_ep(status_ep.address(), config_.twin_port);
+  try {
+    twin_ = std::make_unique<TwinServer>(
+        io_, twin_ep, to, [this] { return cell_telemetry(*cell_, config_, started_); },
+        [this](const std::string& peer, const std::string& reason) {
+          cell_->external_alert("twin " + peer, reason);
+          return nlohmann::json{{"ok", true}, {"state", to_string(cell_->mode())}};
+        });
+  } catch (const boost::system::system_error& e) {
+    throw ConfigError("twin_port: cannot listen on " + config_.bind + ":" + std::to_string(config_.twin_port) +
+                      ": " + e.code().message());
+  }
+  twin_port_ = twin_->local_endpoint().port();
+  cell_->set_event_sink([this](const nlohmann::json& event) {
+    if (twin_) twin_->publish_event(twin_event(event, config_, started_));
+  });
+  spdlog::info("hbeamd: status on {}:{}, twin on {}:{}, time scale {}, controller {}, record '{}'", config_.bind,
+               status_port_, config_.bind, twin_port_, config_.time_scale, cell_->controller_name(), config_.db);
 
   if (handle_signals) {
     signals_.add(SIGTERM);
@@ -94,6 +122,8 @@ Daemon::~Daemon() {
   if (station_io_) station_io_->stop();
   if (station_thread_.joinable()) station_thread_.join();
   status_.reset();
+  if (cell_) cell_->set_event_sink(nullptr);
+  twin_.reset();
   cell_.reset();
   stations_.clear();
 }
@@ -129,10 +159,12 @@ int Daemon::run() {
     });
   }
   status_->start();
+  twin_->start();
   cell_->start();
   if (sd_watchdog_enabled(0, &watchdog_usec_) <= 0) watchdog_usec_ = 0;
   arm_watchdog();
-  sd_notifyf(0, "READY=1\nSTATUS=status port %u", static_cast<unsigned>(status_port_));
+  sd_notifyf(0, "READY=1\nSTATUS=status port %u, twin port %u", static_cast<unsigned>(status_port_),
+             static_cast<unsigned>(twin_port_));
   if (stop_requested_) asio::post(io_, [this] { shutdown(); });
   io_.run();
   if (station_io_) {
@@ -149,6 +181,7 @@ void Daemon::shutdown() {
   shutting_down_ = true;
   sd_notify(0, "STOPPING=1");
   status_->stop();
+  twin_->stop();
   watchdog_timer_.cancel();
   cell_->shutdown([this] {
     record_->checkpoint();

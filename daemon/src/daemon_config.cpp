@@ -153,6 +153,10 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
       c.max_line = get_number<std::size_t>(v, k);
     } else if (k == "max_clients") {
       c.max_clients = get_number<std::size_t>(v, k);
+    } else if (k == "telemetry_hz") {
+      c.telemetry_hz = get_number<double>(v, k);
+    } else if (k == "twin_max_clients") {
+      c.twin_max_clients = get_number<std::size_t>(v, k);
     } else {
       throw ConfigError(key_error(k, "unknown key"));
     }
@@ -190,6 +194,8 @@ void DaemonConfig::validate() const {
   if (backoff_min > backoff_max) throw ConfigError("backoff_min_ms: larger than backoff_max_ms");
   if (max_line < 256) throw ConfigError("max_line: must be at least 256");
   if (max_clients == 0) throw ConfigError("max_clients: must be at least 1");
+  if (!(telemetry_hz > 0.0) || telemetry_hz > 1000.0) throw ConfigError("telemetry_hz: must be in (0, 1000]");
+  if (twin_max_clients == 0) throw ConfigError("twin_max_clients: must be at least 1");
   if (db.empty()) throw ConfigError("db: empty path");
   if (token_file.empty()) throw ConfigError("token_file: empty path");
 }
@@ -219,12 +225,14 @@ json DaemonConfig::to_json() const {
           {"client_idle_timeout_ms", client_idle_timeout.count()},
           {"client_write_timeout_ms", client_write_timeout.count()},
           {"max_line", max_line},
-          {"max_clients", max_clients}};
+          {"max_clients", max_clients},
+          {"telemetry_hz", telemetry_hz},
+          {"twin_max_clients", twin_max_clients}};
 }
 
 const char* usage() noexcept {
   return "usage: hbeamd [--config FILE] [--emulate] [--time-scale K] [--model FILE] [--bind ADDR]\n"
-         "              [--status-port P] [--twin-port P] [--db FILE] [--token-file FILE]\n"
+         "              [--status-port P] [--twin-port P] [--telemetry-hz HZ] [--db FILE] [--token-file FILE]\n"
          "  --config FILE      JSON configuration (flags override it)\n"
          "  --emulate          run the five stations in-process on loopback\n"
          "  --time-scale K     station seconds per wall second, (0, 1000]\n"
@@ -232,6 +240,7 @@ const char* usage() noexcept {
          "  --bind ADDR        address of the status and twin servers (default 127.0.0.1)\n"
          "  --status-port P    status/control port (0 = ephemeral; the bound port is logged)\n"
          "  --twin-port P      twin stream port (0 = ephemeral)\n"
+         "  --telemetry-hz HZ  twin telemetry rate in cell (scaled) time, (0, 1000], default 50\n"
          "  --db FILE          SQLite production record\n"
          "  --token-file FILE  control token (created 0600 when missing)\n";
 }
@@ -269,6 +278,8 @@ CommandLine parse_command_line(int argc, const char* const* argv) {
       cl.config.status_port = parse_port(flag, value);
     } else if (flag == "--twin-port") {
       cl.config.twin_port = parse_port(flag, value);
+    } else if (flag == "--telemetry-hz") {
+      cl.config.telemetry_hz = parse_flag_number<double>(flag, value);
     } else if (flag == "--db") {
       cl.config.db = std::string(value);
     } else if (flag == "--token-file") {

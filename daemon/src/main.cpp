@@ -2,12 +2,23 @@
 
 #include "hbeam/daemon/daemon.hpp"  // first: Asio headers
 
+#include <pthread.h>
 #include <spdlog/spdlog.h>
 
+#include <csignal>
 #include <cstdio>
 #include <exception>
 
 int main(int argc, char** argv) {
+  // SIGTERM and SIGINT wait (pending) until the daemon's signal handling is installed, so a stop
+  // request during start-up is a clean shutdown rather than the default kill. Threads started by
+  // the daemon inherit the mask; run() unblocks it.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGTERM);
+  sigaddset(&stop_signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
   hbeam::daemon::CommandLine cl;
   try {
     cl = hbeam::daemon::parse_command_line(argc, argv);
@@ -21,6 +32,7 @@ int main(int argc, char** argv) {
   }
   try {
     hbeam::daemon::Daemon daemon(cl.config);
+    pthread_sigmask(SIG_UNBLOCK, &stop_signals, nullptr);
     return daemon.run();
   } catch (const hbeam::daemon::ConfigError& e) {
     spdlog::error("hbeamd: {}", e.what());

@@ -287,7 +287,15 @@ json handle_control_request(Cell& cell, const std::string& token, std::string_vi
     if (cmd == "job.start") return start_job(cell, req, cell.params());
     if (cmd == "job.pause") return to_reply(cell.pause());
     if (cmd == "job.resume") return to_reply(cell.resume());
-    if (cmd == "estop") return to_reply(cell.estop("estop requested by a control client"));
+    if (cmd == "estop") {
+      std::string reason = "estop requested by a control client";
+      if (const auto it = req.find("reason"); it != req.end()) {
+        if (!it->is_string() || it->get_ref<const std::string&>().size() > 200)
+          return error_reply("reason: expected a string of at most 200 characters");
+        if (!it->get_ref<const std::string&>().empty()) reason = "estop: " + it->get<std::string>();
+      }
+      return to_reply(cell.estop(reason));
+    }
     return to_reply(cell.reset());
   } catch (const std::exception& e) {
     // Only a bug gets here (e.g. a JSON type error); the connection and the cell stay usable.

@@ -6,6 +6,8 @@ hbeam_add_test(test_daemon
     production_record_test.cpp
     daemon_integration_test.cpp
     hbeamd_process_test.cpp
+    twin_server_test.cpp
+    station_fault_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)
 target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>")

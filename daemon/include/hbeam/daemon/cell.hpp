@@ -101,6 +101,14 @@ class Cell {
   };
   /// The robots as last read.
   [[nodiscard]] std::array<RobotView, sim::kAgentCount> robots() const;
+  /// Wall time of one full control step: the five reads, then the decision and the dispatch.
+  struct StepTiming {
+    std::uint32_t read_us = 0;    ///< the five state reads, first sent to last answered
+    std::uint32_t decide_us = 0;  ///< production cycle, observations, policy, shield and dispatch
+    std::uint32_t step_us = 0;    ///< from the first read sent to the last command queued
+  };
+  /// Called after every step that decided and dispatched (benchmarks); set before start().
+  void set_step_observer(std::function<void(const StepTiming&)> observer) { step_observer_ = std::move(observer); }
   /// Control steps run (cell time = steps * dt).
   [[nodiscard]] std::uint64_t loop_steps() const noexcept { return loop_steps_; }
 
@@ -140,6 +148,7 @@ class Cell {
   void set_operational_all();
   void on_link_up(std::size_t i, const protocol::StateReply& st);
   void on_link_down(std::size_t i, std::error_code ec);
+  void forget_lost_programs(std::size_t i);
   void emit(nlohmann::json event);
   void choose_controller_for_job();
   void run_lookahead(bool at_start);
@@ -192,6 +201,10 @@ class Cell {
   std::vector<std::uint32_t> decide_latency_us_;  // ring
   std::size_t read_latency_next_ = 0;
   std::size_t decide_latency_next_ = 0;
+  std::vector<std::uint32_t> step_latency_us_;  // ring
+  std::size_t step_latency_next_ = 0;
+  std::uint32_t last_read_us_ = 0;
+  std::function<void(const StepTiming&)> step_observer_;
 };
 
 /// "idle", "running", "paused" or "fault".

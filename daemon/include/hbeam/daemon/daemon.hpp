@@ -1,11 +1,12 @@
 #pragma once
 /// @file hbeamd as a library: the io_context, the emulated stations (with --emulate), the cell, the
-/// production record, the status server, signals and systemd notifications.
+/// production record, the status server, the twin stream server, signals and systemd notifications.
 
 #include "hbeam/station/detail/asio.hpp"  // first: see there
 
 #include <array>
 #include <atomic>
+#include <chrono>
 #include <memory>
 #include <string>
 #include <thread>
@@ -22,6 +23,7 @@ namespace hbeam::daemon {
 class Cell;
 class ProductionRecord;
 class StatusServer;
+class TwinServer;
 
 /// The daemon. Construct (binds every port, opens the record; throws on a configuration error),
 /// then run() on one thread; request_stop() or SIGTERM/SIGINT ends it.
@@ -40,6 +42,8 @@ class Daemon {
 
   /// The bound status port.
   [[nodiscard]] std::uint16_t status_port() const noexcept { return status_port_; }
+  /// The bound twin stream port.
+  [[nodiscard]] std::uint16_t twin_port() const noexcept { return twin_port_; }
   /// The control token.
   [[nodiscard]] const std::string& token() const noexcept { return token_; }
   /// The configuration in use.
@@ -61,10 +65,13 @@ class Daemon {
   std::unique_ptr<ProductionRecord> record_;
   std::unique_ptr<Cell> cell_;
   std::unique_ptr<StatusServer> status_;
+  std::unique_ptr<TwinServer> twin_;
+  std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
   boost::asio::signal_set signals_;
   boost::asio::steady_timer watchdog_timer_;
   std::uint64_t watchdog_usec_ = 0;
   std::uint16_t status_port_ = 0;
+  std::uint16_t twin_port_ = 0;
   std::atomic<bool> stop_requested_{false};
   bool shutting_down_ = false;
 };

@@ -52,6 +52,8 @@ struct DaemonConfig {
   std::chrono::milliseconds client_write_timeout{2000};   ///< drop a client that does not read (wall)
   std::size_t max_line = 65536;         ///< longest request line in bytes
   std::size_t max_clients = 64;         ///< status clients at once
+  double telemetry_hz = 50.0;           ///< twin telemetry per second of cell (scaled) time, (0, 1000]
+  std::size_t twin_max_clients = 128;   ///< twin clients at once
 
   /// The defaults: G at 127.0.0.1:7500, W1..W4 at 7501..7504.
   DaemonConfig();

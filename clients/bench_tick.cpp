@@ -1,0 +1,233 @@
+// hbeam-bench tick: one control step of the daemon's Cell, measured on its own step path against five
+// emulated stations over loopback TCP: the five state reads, the decision (production cycle,
+// observations, policy, shield) and the dispatch of the commands. Jobs run back to back until the
+// steps are counted.
+
+#include "hbeam/daemon/cell.hpp"  // first: Asio headers
+
+#include <spdlog/spdlog.h>
+#include <stdlib.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "cli_args.hpp"
+#include "hbeam/daemon/production_record.hpp"
+#include "hbeam/sim/job_generator.hpp"
+#include "hbeam/station/station_server.hpp"
+
+int bench_tick_main(int argc, char** argv);
+
+namespace {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+
+constexpr const char* kTickUsage =
+    "usage: hbeam-bench tick [--steps N] [--plates N] [--time-scale K] [--model FILE] [--json]\n"
+    "  --steps N       control steps to measure (default 2000)\n"
+    "  --plates N      plates of each job run (default 8)\n"
+    "  --time-scale K  station seconds per wall second (default 20: a 5 ms step period)\n"
+    "  --model FILE    learned model (default models/rmappo.hbm when present, else the planner)\n";
+
+struct TickOptions {
+  std::size_t steps = 2000;
+  std::size_t plates = 8;
+  double time_scale = 20.0;
+  std::string model;
+  bool json = false;
+};
+
+double at(const std::vector<double>& sorted, double q) {
+  return sorted[static_cast<std::size_t>(q * static_cast<double>(sorted.size() - 1))];
+}
+
+nlohmann::json summary(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  double mean = 0.0;
+  for (double x : v) mean += x;
+  mean /= static_cast<double>(v.size());
+  return {{"p50_us", at(v, 0.5)}, {"p99_us", at(v, 0.99)}, {"max_us", v.back()}, {"mean_us", mean}};
+}
+
+}  // namespace
+
+int bench_tick_main(int argc, char** argv) {
+  TickOptions o;
+  if (std::filesystem::exists("models/rmappo.hbm")) o.model = "models/rmappo.hbm";
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto value = [&]() -> std::string {
+        if (i + 1 >= argc) throw hbeam::cli::ArgError(a + " needs a value");
+        return argv[++i];
+      };
+      if (a == "--steps") {
+        o.steps = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--steps", 10, 10'000'000));
+      } else if (a == "--plates") {
+        o.plates = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--plates", 1, hbeam::sim::kMaxPlates));
+      } else if (a == "--time-scale") {
+        o.time_scale = hbeam::cli::parse_number(value(), "--time-scale");
+      } else if (a == "--model") {
+        o.model = value();
+      } else if (a == "--json") {
+        o.json = true;
+      } else if (a == "--help" || a == "-h") {
+        std::cout << kTickUsage;
+        return 0;
+      } else {
+        throw hbeam::cli::ArgError("unknown argument '" + a + "'");
+      }
+    }
+  } catch (const hbeam::cli::ArgError& e) {
+    std::cerr << "hbeam-bench tick: " << e.what() << "\n" << kTickUsage;
+    return 2;
+  }
+
+  spdlog::set_level(spdlog::level::warn);  // the cell logs every plate and job
+  hbeam::daemon::DaemonConfig cfg;
+  cfg.time_scale = o.time_scale;
+  cfg.model = o.model;
+  try {
+    cfg.validate();
+  } catch (const hbeam::daemon::ConfigError& e) {
+    std::cerr << "hbeam-bench tick: " << e.what() << "\n";
+    return 2;
+  }
+  if (o.plates > static_cast<std::size_t>(cfg.cell.max_plates)) {
+    std::cerr << "hbeam-bench tick: --plates goes beyond max_plates = " << cfg.cell.max_plates << "\n";
+    return 2;
+  }
+  char dir_template[] = "/tmp/hbeam-bench-tick-XXXXXX";
+  if (::mkdtemp(dir_template) == nullptr) {
+    std::cerr << "hbeam-bench tick: cannot create a temporary folder\n";
+    return 1;
+  }
+  const std::filesystem::path dir(dir_template);
+
+  // The five stations on their own io_context and thread, as separate machines would be.
+  asio::io_context station_io;
+  std::vector<std::unique_ptr<hbeam::station::StationServer>> stations;
+  std::array<tcp::endpoint, hbeam::sim::kAgentCount> endpoints;
+  for (std::size_t i = 0; i < hbeam::sim::kAgentCount; ++i) {
+    const auto& s = cfg.stations[i];
+    auto sc = hbeam::station::StationConfig::defaults(s.role, s.id);
+    sc.time_scale = cfg.time_scale;
+    sc.step_dt = cfg.cell.dt;
+    sc.grip_steps = static_cast<std::uint16_t>(cfg.cell.grip_steps);
+    sc.rivet_steps = static_cast<std::uint16_t>(cfg.cell.rivet_weld_steps);
+    sc.weld_steps = static_cast<std::uint16_t>(cfg.cell.rivet_weld_steps);
+    stations.push_back(std::make_unique<hbeam::station::StationServer>(
+        station_io, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), 0)));
+    endpoints[i] = stations.back()->local_endpoint();
+    stations.back()->start();
+  }
+  std::thread station_thread([&] {
+    auto guard = asio::make_work_guard(station_io);
+    station_io.run();
+  });
+
+  std::vector<double> step_us, read_us, decide_us;
+  step_us.reserve(o.steps);
+  read_us.reserve(o.steps);
+  decide_us.reserve(o.steps);
+  std::string error;
+  std::size_t jobs = 0;
+  nlohmann::json metrics;
+  std::string controller;
+  try {
+    asio::io_context io;
+    hbeam::daemon::ProductionRecord record((dir / "bench.db").string(), false);
+    hbeam::daemon::Cell cell(io, cfg, endpoints, record);
+    controller = cell.controller_name();
+    cell.set_step_observer([&](const hbeam::daemon::Cell::StepTiming& t) {
+      if (step_us.size() >= o.steps) return;
+      step_us.push_back(t.step_us);
+      read_us.push_back(t.read_us);
+      decide_us.push_back(t.decide_us);
+    });
+    cell.start();
+    asio::steady_timer poll(io);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30) +
+                          std::chrono::duration_cast<std::chrono::seconds>(cfg.step_period() * o.steps * 3);
+    bool finishing = false;
+    std::uint64_t seed = 1;
+    std::function<void()> check = [&] {
+      if (finishing) return;
+      const bool done = step_us.size() >= o.steps;
+      if (!done && cell.mode() == hbeam::daemon::Cell::Mode::kFault) error = cell.status()["fault"].dump();
+      if (!done && error.empty() && std::chrono::steady_clock::now() > deadline)
+        error = "the steps were not counted in time (" + std::to_string(step_us.size()) + " of " +
+                std::to_string(o.steps) + ")";
+      if (done || !error.empty()) {
+        finishing = true;
+        metrics = cell.metrics();
+        cell.shutdown([&] { io.stop(); });
+        return;
+      }
+      if (cell.mode() == hbeam::daemon::Cell::Mode::kIdle) {
+        const std::uint64_t job_seed = seed++;
+        const auto job = hbeam::sim::generate_job(o.plates, job_seed, cfg.cell);
+        const auto r = cell.start_job(job, job_seed);
+        if (r.ok) ++jobs;
+      }
+      poll.expires_after(std::chrono::milliseconds(10));
+      poll.async_wait([&](const boost::system::error_code& ec) {
+        if (!ec) check();
+      });
+    };
+    check();
+    io.run();
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  for (auto& s : stations) s->stop();
+  station_io.stop();
+  station_thread.join();
+  stations.clear();
+  std::error_code ignored;
+  std::filesystem::remove_all(dir, ignored);
+
+  if (!error.empty()) {
+    std::cerr << "hbeam-bench tick: " << error << "\n";
+    return 1;
+  }
+  const nlohmann::json step = summary(step_us);
+  const nlohmann::json out = {
+      {"benchmark", "tick"},
+      {"p50_us", step["p50_us"]},
+      {"p99_us", step["p99_us"]},
+      {"max_us", step["max_us"]},
+      {"mean_us", step["mean_us"]},
+      {"steps", step_us.size()},
+      {"read_five", summary(read_us)},
+      {"decide_dispatch", summary(decide_us)},
+      {"period_us", static_cast<double>(cfg.step_period().count()) / 1000.0},
+      {"overruns", metrics.value("overruns", 0)},
+      {"jobs", jobs},
+      {"plates_per_job", o.plates},
+      {"time_scale", o.time_scale},
+      {"controller", controller},
+  };
+  if (o.json) {
+    std::cout << out.dump() << "\n";
+  } else {
+    std::printf("control step (5 reads + decision + dispatch, %s, %zu steps over %zu jobs, period %.0f us):\n",
+                controller.c_str(), step_us.size(), jobs, out["period_us"].get<double>());
+    std::printf("  whole step   p50 %7.1f us  p99 %7.1f us  max %7.1f us\n", step["p50_us"].get<double>(),
+                step["p99_us"].get<double>(), step["max_us"].get<double>());
+    std::printf("  five reads   p50 %7.1f us  p99 %7.1f us\n", out["read_five"]["p50_us"].get<double>(),
+                out["read_five"]["p99_us"].get<double>());
+    std::printf("  decide+send  p50 %7.1f us  p99 %7.1f us\n", out["decide_dispatch"]["p50_us"].get<double>(),
+                out["decide_dispatch"]["p99_us"].get<double>());
+    std::printf("  overruns %lld\n", static_cast<long long>(out["overruns"].get<std::int64_t>()));
+  }
+  return 0;
+}

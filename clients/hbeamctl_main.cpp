@@ -1,0 +1,536 @@
+// hbeamctl: the operator's client of hbeamd. One JSON-lines request per command on the status port;
+// readable tables by default, the raw reply with --json; exit 1 on an error reply, 2 on bad usage,
+// 3 when the daemon cannot be reached or does not answer in time.
+
+#include "hbeam/station/detail/asio.hpp"  // first: see there
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <ctime>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "cli_args.hpp"
+
+namespace {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+using nlohmann::json;
+
+constexpr const char* kUsage =
+    "usage: hbeamctl [--host H] [--port P] [--token-file F] [--timeout S] [--json] COMMAND\n"
+    "  status                               cell state, job progress and ETA, robots, latency\n"
+    "  job start --plates N [--seed S] [--wait]\n"
+    "  job start --job FILE [--job-index K] [--wait]\n"
+    "                                       start a job (generated, or from a job file as hbeam-eval reads)\n"
+    "  job pause | job resume               pause the running job / resume it (also after reset)\n"
+    "  estop [REASON]                       stop all motion and latch a fault\n"
+    "  reset                                clear a latched fault (the job stays paused until resume)\n"
+    "  history [--limit N]                  the newest jobs of the production record\n"
+    "  metrics                              loop and link counters\n"
+    "  --host H        daemon address (default 127.0.0.1)\n"
+    "  --port P        status port (default 7400)\n"
+    "  --token-file F  control token (default $HBEAM_TOKEN_FILE, else hbeam.token)\n"
+    "  --timeout S     connect and reply deadline in seconds (default 5)\n"
+    "  --json          print the daemon's raw reply\n"
+    "  --wait          after job start, show progress until the job ends, then its result\n";
+
+constexpr int kExitErrorReply = 1;
+constexpr int kExitUsage = 2;
+constexpr int kExitNoDaemon = 3;
+
+struct Options {
+  std::string host = "127.0.0.1";
+  std::uint16_t port = 7400;
+  std::string token_file;
+  double timeout_s = 5.0;
+  bool json = false;
+  bool wait = false;
+  std::optional<std::size_t> plates;
+  std::optional<std::uint64_t> seed;
+  std::optional<std::string> job_file;
+  std::size_t job_index = 0;
+  int limit = 20;
+  std::vector<std::string> words;  // the command and its positional arguments
+};
+
+/// A usage error: message and exit 2.
+struct UsageError {
+  std::string message;
+};
+
+Options parse(int argc, char** argv) {
+  Options o;
+  if (const char* env = std::getenv("HBEAM_TOKEN_FILE"); env != nullptr && *env != '\0') o.token_file = env;
+  if (o.token_file.empty()) o.token_file = "hbeam.token";
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw UsageError{a + " needs a value"};
+      return argv[++i];
+    };
+    if (a == "--host") {
+      o.host = value();
+    } else if (a == "--port") {
+      o.port = static_cast<std::uint16_t>(hbeam::cli::parse_whole(value(), "--port", 1, 65535));
+    } else if (a == "--token-file") {
+      o.token_file = value();
+    } else if (a == "--timeout") {
+      o.timeout_s = hbeam::cli::parse_number(value(), "--timeout");
+      if (!(o.timeout_s > 0.0) || o.timeout_s > 3600.0) throw UsageError{"--timeout takes seconds in (0, 3600]"};
+    } else if (a == "--json") {
+      o.json = true;
+    } else if (a == "--wait") {
+      o.wait = true;
+    } else if (a == "--plates") {
+      o.plates = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--plates", 1, 1000));
+    } else if (a == "--seed") {
+      o.seed = hbeam::cli::parse_whole(value(), "--seed", 0, ~0ULL);
+    } else if (a == "--job") {
+      o.job_file = value();
+    } else if (a == "--job-index") {
+      o.job_index = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--job-index", 0, 1'000'000));
+    } else if (a == "--limit") {
+      o.limit = static_cast<int>(hbeam::cli::parse_whole(value(), "--limit", 1, 1000));
+    } else if (a == "--help" || a == "-h") {
+      std::cout << kUsage;
+      std::exit(0);
+    } else if (a.size() > 1 && a[0] == '-' && a[1] == '-') {
+      throw UsageError{"unknown flag '" + a + "'"};
+    } else {
+      o.words.push_back(a);
+    }
+  }
+  if (o.words.empty()) throw UsageError{"no command given"};
+  return o;
+}
+
+/// A JSON-lines connection to hbeamd; every operation has the deadline given at construction.
+class Connection {
+ public:
+  explicit Connection(std::chrono::milliseconds timeout) : timeout_(timeout) {}
+
+  /// Resolves and connects; on failure error() says why.
+  [[nodiscard]] bool connect(const std::string& host, std::uint16_t port) {
+    tcp::resolver resolver(io_);
+    boost::system::error_code ec;
+    const auto endpoints = resolver.resolve(host, std::to_string(port), ec);
+    if (ec) return fail("cannot resolve '" + host + "': " + ec.message());
+    const std::string where = host + ":" + std::to_string(port);
+    boost::system::error_code result = asio::error::host_not_found;
+    for (const auto& entry : endpoints) {  // each address in turn, each with the deadline
+      bool done = false;
+      boost::system::error_code ignored;
+      socket_.close(ignored);
+      socket_.async_connect(entry.endpoint(), [&](const boost::system::error_code& e) {
+        done = true;
+        result = e;
+      });
+      if (!run_until(done)) return fail("no connection to hbeamd at " + where + " within the deadline");
+      if (!result) return true;
+    }
+    return fail("cannot connect to hbeamd at " + where + ": " + result.message());
+  }
+
+  /// Sends one request and reads its reply; nullopt (error() says why) on a failure or past the deadline.
+  [[nodiscard]] std::optional<json> request(const json& req) {
+    out_ = req.dump() + "\n";
+    bool wrote = false;
+    boost::system::error_code wec;
+    asio::async_write(socket_, asio::buffer(out_), [&](const boost::system::error_code& e, std::size_t) {
+      wrote = true;
+      wec = e;
+    });
+    if (!run_until(wrote)) return fail_empty("the request could not be sent within the deadline");
+    if (wec) return fail_empty("cannot send the request: " + wec.message());
+    bool read = false;
+    boost::system::error_code rec;
+    asio::async_read_until(socket_, asio::dynamic_buffer(in_, kMaxReply), '\n',
+                           [&](const boost::system::error_code& e, std::size_t) {
+                             read = true;
+                             rec = e;
+                           });
+    if (!run_until(read)) return fail_empty("no reply from hbeamd within the deadline");
+    if (rec == asio::error::eof) return fail_empty("hbeamd closed the connection");
+    if (rec) return fail_empty("cannot read the reply: " + rec.message());
+    const auto nl = in_.find('\n');
+    const std::string line = in_.substr(0, nl);
+    in_.erase(0, nl + 1);
+    json reply = json::parse(line, nullptr, false);
+    if (reply.is_discarded() || !reply.is_object() || !reply.contains("ok") || !reply["ok"].is_boolean())
+      return fail_empty("hbeamd sent a reply that is not a JSON object with \"ok\"");
+    return reply;
+  }
+
+  /// Why the last operation failed.
+  [[nodiscard]] const std::string& error() const noexcept { return error_; }
+
+ private:
+  static constexpr std::size_t kMaxReply = 16 << 20;
+
+  bool run_until(const bool& done) {
+    io_.restart();
+    const auto deadline = std::chrono::steady_clock::now() + timeout_;
+    while (!done && std::chrono::steady_clock::now() < deadline) io_.run_one_until(deadline);
+    if (done) return true;
+    boost::system::error_code ignored;
+    socket_.close(ignored);  // completes the operation with operation_aborted
+    io_.restart();
+    io_.run_for(std::chrono::milliseconds(100));
+    return false;
+  }
+  bool fail(std::string message) {
+    error_ = std::move(message);
+    return false;
+  }
+  std::optional<json> fail_empty(std::string message) {
+    error_ = std::move(message);
+    return std::nullopt;
+  }
+
+  asio::io_context io_;
+  tcp::socket socket_{io_};
+  std::chrono::milliseconds timeout_;
+  std::string out_;
+  std::string in_;
+  std::string error_;
+};
+
+std::optional<std::string> read_token(const std::string& path, std::string& error) {
+  std::ifstream in(path);
+  if (!in) {
+    error = "cannot read the token file '" + path + "' (--token-file or $HBEAM_TOKEN_FILE)";
+    return std::nullopt;
+  }
+  std::string token;
+  std::getline(in, token);
+  while (!token.empty() && (token.back() == '\r' || token.back() == ' ')) token.pop_back();
+  if (token.empty()) {
+    error = "the token file '" + path + "' is empty";
+    return std::nullopt;
+  }
+  return token;
+}
+
+/// The plates of job K of a job file ({"plates": [...]} or an array of such); the daemon checks them.
+std::optional<json> read_job_plates(const std::string& path, std::size_t index, std::string& error) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    error = "cannot open job file '" + path + "'";
+    return std::nullopt;
+  }
+  std::stringstream text;
+  text << in.rdbuf();
+  const json j = json::parse(text.str(), nullptr, false);
+  if (j.is_discarded()) {
+    error = path + ": not valid JSON";
+    return std::nullopt;
+  }
+  const json* job = &j;
+  if (j.is_array()) {
+    if (index >= j.size()) {
+      error = path + ": has " + std::to_string(j.size()) + " job(s), --job-index " + std::to_string(index) +
+              " is out of range";
+      return std::nullopt;
+    }
+    job = &j[index];
+  } else if (index != 0) {
+    error = path + ": holds one job, --job-index must be 0";
+    return std::nullopt;
+  }
+  if (!job->is_object() || !job->contains("plates") || !(*job)["plates"].is_array()) {
+    error = path + ": a job is an object {\"plates\": [...]}";
+    return std::nullopt;
+  }
+  return (*job)["plates"];
+}
+
+std::string num(const json& v, int decimals = 0) {
+  if (!v.is_number()) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v.get<double>());
+  return buf;
+}
+
+std::string str(const json& v) {
+  if (v.is_string()) return v.get<std::string>();
+  if (v.is_null()) return "-";
+  return v.dump();
+}
+
+std::string latency_line(const json& l) {
+  if (!l.is_object() || l.value("count", 0) == 0) return "no samples yet";
+  return "p50 " + num(l["p50_us"]) + " us, p99 " + num(l["p99_us"]) + " us, max " + num(l["max_us"]) + " us (" +
+         num(l["count"]) + " steps)";
+}
+
+void print_last_job(const json& lj) {
+  if (!lj.is_object()) return;
+  const double makespan = lj.value("makespan_steps", 0.0);
+  const double lb = lj.value("lb_steps", 0.0);
+  const double predicted = lj.value("predicted_steps", 0.0);
+  std::printf("job %s %s: %s plates, controller %s\n", str(lj["id"]).c_str(), str(lj["status"]).c_str(),
+              str(lj["plates"]).c_str(), str(lj["controller"]).c_str());
+  std::printf("  makespan   %6.0f steps (%.1f s of cell time)\n", makespan, lj.value("makespan_s", 0.0));
+  if (lb > 0) std::printf("  LB         %6.0f steps, makespan/LB %.3f\n", lb, makespan / lb);
+  if (predicted > 0)
+    std::printf("  predicted  %6.0f steps, actual %+.2f%% from predicted\n", predicted,
+                lj.value("predicted_error_pct", 0.0));
+}
+
+void print_status(const json& s) {
+  std::printf("cell: %s   controller: %s   time scale: %s\n", str(s["state"]).c_str(), str(s["controller"]).c_str(),
+              num(s["time_scale"], 1).c_str());
+  if (s.contains("controller_fallback")) std::printf("  (fallback: %s)\n", str(s["controller_fallback"]).c_str());
+  if (s["fault"].is_object())
+    std::printf("FAULT %s: %s  (clear with: hbeamctl reset, then hbeamctl job resume)\n",
+                str(s["fault"]["code"]).c_str(), str(s["fault"]["message"]).c_str());
+  const json& j = s["job"];
+  if (j.is_object()) {
+    std::printf("job %s: %s/%s plates done, %s in progress, %s pending; step %s (LB %s, predicted %s)\n",
+                str(j["id"]).c_str(), str(j["plates_done"]).c_str(), str(j["plates_total"]).c_str(),
+                str(j["plates_in_progress"]).c_str(), str(j["plates_pending"]).c_str(), str(j["step"]).c_str(),
+                str(j["lb_steps"]).c_str(), str(j["predicted_steps"]).c_str());
+    std::printf("  ETA %s s (predicted makespan %s steps), gripper %s\n", num(j["eta_s"], 1).c_str(),
+                str(j["eta_makespan_steps"]).c_str(), str(j["gripper_phase"]).c_str());
+  } else {
+    std::printf("job: none\n");
+  }
+  std::printf("\n%-5s %-5s %-12s %8s %8s %-8s %s\n", "robot", "link", "state", "y (m)", "target", "program",
+              "joints j1..j6 (rad)");
+  for (const auto& r : s["robots"]) {
+    std::string joints;
+    for (const auto& q : r["joints"]) {
+      if (!joints.empty()) joints += ' ';
+      joints += num(q, 3);
+    }
+    std::printf("%-5s %-5s %-12s %8s %8s %-8s %s\n", str(r["name"]).c_str(), str(r["link"]).c_str(),
+                str(r["state"]).c_str(), num(r["y"], 3).c_str(), num(r["target_y"], 3).c_str(),
+                str(r["program"]).c_str(), joints.c_str());
+  }
+  const json& lat = s["latency"];
+  std::printf("\nlatency: read five  %s\n", latency_line(lat["read_five"]).c_str());
+  std::printf("         decide     %s\n", latency_line(lat["decide"]).c_str());
+  if (lat.contains("step")) std::printf("         whole step %s\n", latency_line(lat["step"]).c_str());
+  if (s["last_job"].is_object()) {
+    std::printf("\nlast ");
+    print_last_job(s["last_job"]);
+  }
+}
+
+std::string time_text(const json& t) {
+  if (!t.is_number() || t.get<double>() <= 0.0) return "-";
+  const auto secs = static_cast<std::time_t>(t.get<double>());
+  std::tm tm{};
+  localtime_r(&secs, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S", &tm);
+  return buf;
+}
+
+void print_history(const json& r) {
+  std::printf("%5s %-8s %7s %9s %6s %9s %7s %-10s %-19s\n", "job", "status", "plates", "makespan", "LB", "predicted",
+              "/LB", "controller", "started");
+  for (const auto& j : r["jobs"]) {
+    const double lb = j.value("lb_steps", 0.0);
+    const double ms = j.value("makespan_steps", 0.0);
+    const std::string ratio = lb > 0 && ms > 0 ? num(ms / lb, 3) : "-";
+    const std::string plates = str(j["plates_done"]) + "/" + str(j["plates_total"]);
+    std::printf("%5s %-8s %7s %9s %6s %9s %7s %-10s %-19s\n", str(j["id"]).c_str(), str(j["status"]).c_str(),
+                plates.c_str(), ms > 0 ? num(ms).c_str() : "-", num(j["lb_steps"]).c_str(),
+                num(j["predicted_steps"]).c_str(), ratio.c_str(), str(j["controller"]).c_str(),
+                time_text(j["created_at"]).c_str());
+  }
+  if (r["jobs"].empty()) std::printf("(no jobs in the record)\n");
+}
+
+void print_metrics(const json& m) {
+  for (const auto& [k, v] : m.items()) {
+    if (k == "links" || k == "latency") continue;
+    std::printf("%-20s %s\n", k.c_str(), str(v).c_str());
+  }
+  std::printf("\n%-5s %-5s %8s %8s\n", "link", "up", "connects", "failures");
+  for (const auto& l : m["links"])
+    std::printf("%-5s %-5s %8s %8s\n", str(l["name"]).c_str(), l.value("up", false) ? "yes" : "no",
+                str(l["connects"]).c_str(), str(l["failures"]).c_str());
+  for (const auto& [k, v] : m["latency"].items()) std::printf("latency %-10s %s\n", k.c_str(), latency_line(v).c_str());
+}
+
+/// Polls status until the job ends; prints progress; returns the exit code.
+int wait_for_job(Connection& c, const Options& o, std::int64_t job_id) {
+  const bool tty = ::isatty(::fileno(stdout)) != 0;
+  int last_done = -1;
+  std::string last_state;
+  for (;;) {
+    const auto r = c.request({{"cmd", "status"}});
+    if (!r) {
+      std::fprintf(stderr, "hbeamctl: while waiting: %s\n", c.error().c_str());
+      return kExitNoDaemon;
+    }
+    const json& s = (*r)["result"];
+    const json& j = s["job"];
+    const std::string state = str(s["state"]);
+    if (j.is_object() && j["id"] == job_id) {
+      const int done = j.value("plates_done", 0);
+      if (!o.json && (tty || done != last_done || state != last_state)) {
+        std::printf("%sjob %lld: %s  %d/%s plates done, step %s, ETA %s s%s", tty ? "\r" : "",
+                    static_cast<long long>(job_id), state.c_str(), done, str(j["plates_total"]).c_str(),
+                    str(j["step"]).c_str(), num(j["eta_s"], 1).c_str(), tty ? "   " : "\n");
+        std::fflush(stdout);
+      }
+      last_done = done;
+      if (state == "fault" && state != last_state) {
+        if (tty) std::printf("\n");
+        std::fprintf(stderr, "hbeamctl: job %lld stopped by a fault: %s: %s (still waiting; reset and resume)\n",
+                     static_cast<long long>(job_id), str(s["fault"]["code"]).c_str(),
+                     str(s["fault"]["message"]).c_str());
+      }
+      last_state = state;
+      std::this_thread::sleep_for(std::chrono::milliseconds(tty ? 200 : 500));
+      continue;
+    }
+    if (tty && !o.json) std::printf("\n");
+    const json& lj = s["last_job"];
+    if (!lj.is_object() || lj["id"] != job_id) {
+      std::fprintf(stderr, "hbeamctl: job %lld is no longer active and is not the last job\n",
+                   static_cast<long long>(job_id));
+      return kExitErrorReply;
+    }
+    if (o.json) {
+      std::cout << lj.dump() << "\n";
+    } else {
+      print_last_job(lj);
+    }
+    return lj["status"] == "done" ? 0 : kExitErrorReply;
+  }
+}
+
+int run(const Options& o) {
+  const std::vector<std::string>& w = o.words;
+  const std::string& cmd = w[0];
+  json req;
+  bool needs_token = true;
+  if (cmd == "status" || cmd == "metrics" || cmd == "history") {
+    if (w.size() != 1) throw UsageError{cmd + " takes no arguments"};
+    req = {{"cmd", cmd}};
+    if (cmd == "history") req["limit"] = o.limit;
+    needs_token = false;
+  } else if (cmd == "job") {
+    if (w.size() != 2) throw UsageError{"job takes start, pause or resume"};
+    if (w[1] == "start") {
+      if (o.plates.has_value() == o.job_file.has_value()) throw UsageError{"job start needs --plates N or --job FILE"};
+      req = {{"cmd", "job.start"}};
+      if (o.plates) {
+        req["count"] = *o.plates;
+        req["seed"] = o.seed.value_or(1);
+      } else {
+        if (o.seed) throw UsageError{"--seed goes with --plates, not --job"};
+        std::string error;
+        auto plates = read_job_plates(*o.job_file, o.job_index, error);
+        if (!plates) {
+          std::fprintf(stderr, "hbeamctl: %s\n", error.c_str());
+          return kExitUsage;
+        }
+        req["plates"] = std::move(*plates);
+      }
+    } else if (w[1] == "pause" || w[1] == "resume") {
+      req = {{"cmd", "job." + w[1]}};
+    } else {
+      throw UsageError{"unknown job command '" + w[1] + "' (start, pause, resume)"};
+    }
+  } else if (cmd == "estop") {
+    if (w.size() > 2) throw UsageError{"estop takes one REASON (quote it)"};
+    req = {{"cmd", "estop"}};
+    if (w.size() == 2) req["reason"] = w[1];
+  } else if (cmd == "reset") {
+    if (w.size() != 1) throw UsageError{"reset takes no arguments"};
+    req = {{"cmd", "reset"}};
+  } else {
+    throw UsageError{"unknown command '" + cmd + "'"};
+  }
+  if (o.wait && req["cmd"] != "job.start") throw UsageError{"--wait goes with job start"};
+  if (needs_token) {
+    std::string error;
+    const auto token = read_token(o.token_file, error);
+    if (!token) {
+      std::fprintf(stderr, "hbeamctl: %s\n", error.c_str());
+      return kExitUsage;
+    }
+    req["token"] = *token;
+  }
+
+  Connection c(std::chrono::milliseconds(static_cast<std::int64_t>(o.timeout_s * 1000.0)));
+  if (!c.connect(o.host, o.port)) {
+    std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
+    return kExitNoDaemon;
+  }
+  const auto reply = c.request(req);
+  if (!reply) {
+    std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
+    return kExitNoDaemon;
+  }
+  const bool ok = (*reply)["ok"].get<bool>();
+  if (!ok) {
+    if (o.json) std::cout << reply->dump() << "\n";
+    std::fprintf(stderr, "hbeamctl: %s: %s\n", req["cmd"].get<std::string>().c_str(),
+                 str(reply->value("error", json("unknown error"))).c_str());
+    return kExitErrorReply;
+  }
+  const json& result = (*reply)["result"];
+  if (o.json && !o.wait) {
+    std::cout << reply->dump() << "\n";
+    return 0;
+  }
+  if (cmd == "status") {
+    print_status(result);
+  } else if (cmd == "history") {
+    print_history(result);
+  } else if (cmd == "metrics") {
+    print_metrics(result);
+  } else if (req["cmd"] == "job.start") {
+    if (!o.json)
+      std::printf("job %s started: %s plates, LB %s steps, predicted %s steps, controller %s\n",
+                  str(result["job"]).c_str(), str(result["plates"]).c_str(), str(result["lb_steps"]).c_str(),
+                  str(result["predicted_steps"]).c_str(), str(result["controller"]).c_str());
+    if (o.wait) {
+      if (!result["job"].is_number_integer()) {
+        std::fprintf(stderr, "hbeamctl: job.start reply has no job id\n");
+        return kExitErrorReply;
+      }
+      return wait_for_job(c, o, result["job"].get<std::int64_t>());
+    }
+  } else {
+    std::printf("%s: ok%s\n", req["cmd"].get<std::string>().c_str(),
+                result.is_object() && result.contains("state") ? (" (cell " + str(result["state"]) + ")").c_str()
+                                                               : "");
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    const Options o = parse(argc, argv);
+    return run(o);
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "hbeamctl: %s\n%s", e.message.c_str(), kUsage);
+    return kExitUsage;
+  } catch (const hbeam::cli::ArgError& e) {
+    std::fprintf(stderr, "hbeamctl: %s\n", e.what());
+    return kExitUsage;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hbeamctl: %s\n", e.what());
+    return kExitErrorReply;
+  }
+}

@@ -1,0 +1,67 @@
+# Installation and packaging: `cmake --install BUILD [--prefix P]` and `cpack` (a .deb named hbeam-cell).
+# Binaries go to bin, the systemd unit to lib/systemd/system, the default config to /etc/hbeam and the
+# shipped models to share/hbeam/models. Included from the top-level CMakeLists.txt.
+include(GNUInstallDirs)
+
+set(hbeam_install_programs hbeamd hbeamctl hbeam-twin hbeam-eval hbeam-station hbeam-train)
+foreach(program IN LISTS hbeam_install_programs)
+  if(TARGET ${program})
+    install(TARGETS ${program} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT runtime)
+  endif()
+endforeach()
+
+# The unit and the default config. With prefix /usr (the .deb) the config goes to /etc/hbeam; with any
+# other prefix to PREFIX/etc/hbeam, and the unit and config then name the binaries and model there.
+set(hbeam_src ${CMAKE_CURRENT_SOURCE_DIR})
+set(hbeam_stage ${CMAKE_CURRENT_BINARY_DIR}/hbeam-install)
+install(CODE "
+  set(prefix \"\${CMAKE_INSTALL_PREFIX}\")
+  if(prefix STREQUAL \"/usr\")
+    set(etc \"/etc/hbeam\")
+  else()
+    set(etc \"\${prefix}/etc/hbeam\")
+  endif()
+  file(READ \"${hbeam_src}/systemd/hbeamd.service\" unit)
+  string(REPLACE \"/usr/bin/hbeamd\" \"\${prefix}/${CMAKE_INSTALL_BINDIR}/hbeamd\" unit \"\${unit}\")
+  string(REPLACE \"/etc/hbeam/\" \"\${etc}/\" unit \"\${unit}\")
+  string(REPLACE \"/usr/share/doc/hbeam-cell\" \"\${prefix}/${CMAKE_INSTALL_DOCDIR}\" unit \"\${unit}\")
+  file(READ \"${hbeam_src}/systemd/hbeamd.json\" config)
+  string(REPLACE \"/usr/share/hbeam/\" \"\${prefix}/${CMAKE_INSTALL_DATADIR}/hbeam/\" config \"\${config}\")
+  file(MAKE_DIRECTORY \"${hbeam_stage}\")
+  file(WRITE \"${hbeam_stage}/hbeamd.service\" \"\${unit}\")
+  file(WRITE \"${hbeam_stage}/hbeamd.json\" \"\${config}\")
+  file(INSTALL DESTINATION \"\${prefix}/lib/systemd/system\" TYPE FILE FILES \"${hbeam_stage}/hbeamd.service\")
+  file(INSTALL DESTINATION \"\${etc}\" TYPE FILE FILES \"${hbeam_stage}/hbeamd.json\")
+" COMPONENT runtime)
+
+file(GLOB hbeam_models ${CMAKE_CURRENT_SOURCE_DIR}/models/*.hbm)
+if(hbeam_models)
+  install(FILES ${hbeam_models} DESTINATION ${CMAKE_INSTALL_DATADIR}/hbeam/models COMPONENT runtime)
+endif()
+install(FILES README.md docs/service.md DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime OPTIONAL)
+
+# CPack: one Debian package with the runtime dependencies of the binaries.
+set(CPACK_GENERATOR DEB)
+set(CPACK_PACKAGE_NAME hbeam-cell)
+set(CPACK_PACKAGE_VENDOR "hbeam-cell")
+set(CPACK_PACKAGE_CONTACT "hbeam-cell maintainers <hbeam-cell@localhost>")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "Master-station software of an H-beam riveting and welding robot cell")
+set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
+set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+set(CPACK_DEBIAN_PACKAGE_SECTION misc)
+# dpkg-shlibdeps (dpkg-dev) derives Depends from the binaries' shared libraries; without it, the
+# Debian 12 runtime packages the build links.
+find_program(HBEAM_DPKG_SHLIBDEPS dpkg-shlibdeps)
+if(HBEAM_DPKG_SHLIBDEPS)
+  set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+else()
+  set(CPACK_DEBIAN_PACKAGE_DEPENDS
+      "libc6 (>= 2.34), libstdc++6 (>= 12), libgcc-s1, libsqlite3-0 (>= 3.35), libsystemd0, libspdlog1.10, libfmt9")
+endif()
+set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/conffiles
+                                       ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/postinst
+                                       ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/prerm
+                                       ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/postrm)
+set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
+include(CPack)

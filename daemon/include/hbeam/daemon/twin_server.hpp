@@ -1,0 +1,105 @@
+#pragma once
+/// @file The digital-twin stream: JSON lines over TCP. Every client receives telemetry at a fixed rate
+/// and the cell's events; a client may send a collision-risk alert. A slow client never slows the
+/// caller's io_context or grows memory: each has a bounded event queue and keeps only the newest
+/// telemetry waiting; what does not fit is dropped and counted.
+
+#include "hbeam/station/detail/asio.hpp"  // first: see there
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "hbeam/daemon/daemon_config.hpp"
+
+namespace hbeam::daemon {
+
+class Cell;
+
+/// A JSON-lines fan-out server on a caller's io_context (single-threaded use: every callback and every
+/// member function runs on that io_context's thread).
+class TwinServer {
+ public:
+  /// Limits, rate and deadlines (wall time unless said otherwise).
+  struct Options {
+    std::chrono::nanoseconds telemetry_period{std::chrono::milliseconds(20)};  ///< wall time between telemetry
+    std::size_t max_clients = 128;                    ///< further connections get an error line and are closed
+    std::size_t max_line = 4096;                      ///< longer client lines get an error line and are skipped
+    std::size_t max_queued_events = 256;              ///< events (and replies) waiting per client; more are dropped
+    std::chrono::milliseconds write_timeout{2000};    ///< a write not done this long closes the client
+    int send_buffer_bytes = 65536;                    ///< SO_SNDBUF per client: bounds kernel memory too; 0 = default
+  };
+
+  /// Builds a telemetry message's body (everything but "type" and "seq").
+  using TelemetrySource = std::function<nlohmann::json()>;
+  /// Handles an alert from client `peer` with `reason`; returns the reply object's extra fields.
+  using AlertHandler = std::function<nlohmann::json(const std::string& peer, const std::string& reason)>;
+
+  /// Counters since start.
+  struct Counters {
+    std::size_t clients = 0;               ///< connected now
+    std::uint64_t accepted = 0;            ///< connections accepted
+    std::uint64_t rejected = 0;            ///< connections refused (max_clients)
+    std::uint64_t closed_slow = 0;         ///< clients closed by the write deadline
+    std::uint64_t telemetry_built = 0;     ///< telemetry messages built (seq of the newest)
+    std::uint64_t telemetry_sent = 0;      ///< telemetry messages written, summed over clients
+    std::uint64_t telemetry_dropped = 0;   ///< telemetry replaced before it was written, summed over clients
+    std::uint64_t events_sent = 0;         ///< events and replies written, summed over clients
+    std::uint64_t events_dropped = 0;      ///< events and replies dropped by full queues, summed over clients
+    std::uint64_t alerts = 0;              ///< alerts accepted
+    std::uint64_t errors = 0;              ///< malformed or oversized client lines
+    std::size_t max_queued = 0;            ///< the most messages ever waiting for one client (bounded)
+  };
+
+  /// Binds and listens on endpoint (throws boost::system::system_error, e.g. port in use).
+  TwinServer(boost::asio::io_context& io, const boost::asio::ip::tcp::endpoint& endpoint, Options options,
+             TelemetrySource telemetry, AlertHandler alert);
+  ~TwinServer();
+  TwinServer(const TwinServer&) = delete;
+  TwinServer& operator=(const TwinServer&) = delete;
+
+  /// Starts accepting and the telemetry timer.
+  void start();
+  /// Stops accepting and the timer, closes every client.
+  void stop();
+  /// Sends an event (an object; "type":"event" is added) to every client.
+  void publish_event(const nlohmann::json& event);
+  /// The bound endpoint (real port when bound to 0).
+  [[nodiscard]] boost::asio::ip::tcp::endpoint local_endpoint() const;
+  /// The counters now.
+  [[nodiscard]] Counters counters() const;
+  /// The counters and each client's own figures as JSON (for the metrics reply).
+  [[nodiscard]] nlohmann::json metrics() const;
+
+  struct Core;  ///< implementation, shared with sessions
+
+ private:
+  std::shared_ptr<Core> core_;
+};
+
+/// Telemetry wall period for a rate in cell Hz at a time scale: 1 / (hz * scale), never shorter than
+/// 1 / kMaxTelemetryWallHz.
+[[nodiscard]] std::chrono::nanoseconds telemetry_period(double hz, double time_scale) noexcept;
+
+/// Highest telemetry rate in wall Hz, whatever the time scale: above any display's frame rate, and
+/// beyond it writing to 100 clients takes a visible share of the control loop's thread (hbeam-bench fanout).
+inline constexpr double kMaxTelemetryWallHz = 200.0;
+
+/// Cell seconds since start: wall seconds times the time scale (the twin stream's "t").
+[[nodiscard]] double cell_seconds(const DaemonConfig& config, std::chrono::steady_clock::time_point start);
+
+/// A cell event as the twin stream sends it: the cell's wall-clock "t" becomes "unix_time" and "t" is
+/// cell seconds since start, as in telemetry.
+[[nodiscard]] nlohmann::json twin_event(const nlohmann::json& event, const DaemonConfig& config,
+                                        std::chrono::steady_clock::time_point start);
+
+/// The telemetry body of cell: "t" (cell seconds: wall seconds since `start` times the time scale),
+/// "step" (control steps run), "mode", and each robot's name, y, six joints (rad), state and link.
+[[nodiscard]] nlohmann::json cell_telemetry(const Cell& cell, const DaemonConfig& config,
+                                            std::chrono::steady_clock::time_point start);
+
+}  // namespace hbeam::daemon

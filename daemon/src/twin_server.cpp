@@ -1,0 +1,438 @@
+#include "hbeam/daemon/twin_server.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <set>
+#include <stdexcept>
+#include <string_view>
+#include <vector>
+
+#include "hbeam/daemon/cell.hpp"
+
+namespace hbeam::daemon {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+using Message = std::shared_ptr<const std::string>;
+
+namespace {
+
+class TwinSession;
+
+// Messages are serialised once and shared by every client's queue.
+Message make_message(const json& j) {
+  std::string text = j.dump(-1, ' ', false, json::error_handler_t::replace);
+  text.push_back('\n');
+  return std::make_shared<const std::string>(std::move(text));
+}
+
+json error_line(const std::string& message) { return {{"type", "error"}, {"error", message}}; }
+
+bool is_normal_close(const boost::system::error_code& ec) {
+  return ec == asio::error::eof || ec == asio::error::operation_aborted || ec == asio::error::connection_reset ||
+         ec == asio::error::broken_pipe;
+}
+
+// Longest alert reason kept (the rest is cut): it goes into the log and the fault record.
+constexpr std::size_t kMaxReason = 256;
+// Most messages written by one gathered write.
+constexpr std::size_t kMaxBatch = 64;
+
+}  // namespace
+
+struct TwinServer::Core : std::enable_shared_from_this<TwinServer::Core> {
+  Core(asio::io_context& io, const tcp::endpoint& ep, Options o, TelemetrySource t, AlertHandler a)
+      : acceptor(io, ep), timer(io), options(o), telemetry(std::move(t)), alert(std::move(a)) {}
+  void accept();
+  void schedule_telemetry();
+  void send_telemetry();
+  tcp::acceptor acceptor;
+  asio::steady_timer timer;
+  Clock::time_point next_telemetry{};
+  Options options;
+  TelemetrySource telemetry;
+  AlertHandler alert;
+  std::set<std::shared_ptr<TwinSession>> sessions;
+  Counters counters;
+  std::uint64_t next_id = 0;
+  bool stopped = false;
+};
+
+namespace {
+
+class TwinSession : public std::enable_shared_from_this<TwinSession> {
+ public:
+  TwinSession(tcp::socket socket, std::shared_ptr<TwinServer::Core> core, std::uint64_t id)
+      : socket_(std::move(socket)), write_timer_(socket_.get_executor()), core_(std::move(core)), id_(id) {
+    boost::system::error_code ec;
+    const auto ep = socket_.remote_endpoint(ec);
+    peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
+  }
+
+  void start() { read(); }
+
+  void close() {
+    if (closed_) return;
+    closed_ = true;
+    boost::system::error_code ignored;
+    socket_.shutdown(tcp::socket::shutdown_both, ignored);
+    socket_.close(ignored);
+    write_timer_.cancel();
+    events_.clear();
+    telemetry_.reset();
+    if (auto core = core_.lock()) core->sessions.erase(shared_from_this());
+  }
+
+  // An event or a reply: kept in order; when the queue is full the oldest is dropped.
+  void push_event(Message m) {
+    if (closed_) return;
+    auto core = core_.lock();
+    if (!core) return;
+    if (events_.size() >= core->options.max_queued_events) {
+      events_.pop_front();
+      ++events_dropped_;
+      ++core->counters.events_dropped;
+    }
+    events_.push_back(std::move(m));
+    note_queue(*core);
+    if (!writing_) write();
+  }
+
+  // Telemetry: only the newest waits; a replaced one is dropped.
+  void push_telemetry(Message m) {
+    if (closed_) return;
+    auto core = core_.lock();
+    if (!core) return;
+    if (telemetry_) {
+      ++telemetry_dropped_;
+      ++core->counters.telemetry_dropped;
+    }
+    telemetry_ = std::move(m);
+    note_queue(*core);
+    if (!writing_) write();
+  }
+
+  [[nodiscard]] json metrics() const {
+    return {{"id", id_},
+            {"peer", peer_},
+            {"telemetry_sent", telemetry_sent_},
+            {"telemetry_dropped", telemetry_dropped_},
+            {"events_sent", events_sent_},
+            {"events_dropped", events_dropped_},
+            {"queued", events_.size() + (telemetry_ ? 1U : 0U)}};
+  }
+
+ private:
+  void note_queue(TwinServer::Core& core) {
+    const std::size_t queued = events_.size() + (telemetry_ ? 1U : 0U);
+    core.counters.max_queued = std::max(core.counters.max_queued, queued);
+  }
+
+  void read() {
+    socket_.async_read_some(asio::buffer(rx_), [self = shared_from_this()](const boost::system::error_code& ec,
+                                                                          std::size_t n) {
+      if (self->closed_) return;
+      if (ec) {
+        if (!is_normal_close(ec)) spdlog::debug("twin client {} read error: {}", self->peer_, ec.message());
+        return self->close();
+      }
+      self->consume(std::string_view(self->rx_.data(), n));
+      if (!self->closed_) self->read();
+    });
+  }
+
+  void consume(std::string_view data) {
+    auto core = core_.lock();
+    if (!core) return close();
+    while (!data.empty() && !closed_) {
+      const auto nl = data.find('\n');
+      const std::string_view part = data.substr(0, nl);
+      if (!discarding_) {
+        if (line_.size() + part.size() > core->options.max_line) {
+          discarding_ = true;  // skip to the end of this line, then answer once
+          line_.clear();
+        } else {
+          line_.append(part);
+        }
+      }
+      if (nl == std::string_view::npos) return;
+      data.remove_prefix(nl + 1);
+      if (discarding_) {
+        discarding_ = false;
+        ++core->counters.errors;
+        push_event(make_message(error_line("line too long (max " + std::to_string(core->options.max_line) +
+                                           " bytes)")));
+        continue;
+      }
+      if (!line_.empty() && line_.back() == '\r') line_.pop_back();
+      if (!line_.empty()) handle(*core, line_);
+      line_.clear();
+    }
+  }
+
+  void handle(TwinServer::Core& core, const std::string& line) {
+    const json req = json::parse(line, nullptr, false);
+    std::string error;
+    if (req.is_discarded()) {
+      error = "malformed JSON";
+    } else if (!req.is_object()) {
+      error = "a client line is a JSON object";
+    } else if (!req.contains("type") || !req["type"].is_string()) {
+      error = "missing \"type\" (\"alert\" or \"ping\")";
+    } else if (req["type"] == "ping") {
+      return push_event(make_message({{"type", "pong"}}));
+    } else if (req["type"] == "alert") {
+      std::string reason = "collision-risk alert";
+      if (const auto it = req.find("reason"); it != req.end()) {
+        if (!it->is_string() || it->get_ref<const std::string&>().empty()) {
+          error = "alert: \"reason\" must be a non-empty string";
+        } else {
+          reason = it->get<std::string>().substr(0, kMaxReason);
+        }
+      }
+      if (error.empty()) {
+        ++core.counters.alerts;
+        spdlog::warn("twin client {}: collision-risk alert: {}", peer_, reason);
+        json reply = core.alert ? core.alert(peer_, reason) : json::object();
+        if (!reply.is_object()) reply = json::object();
+        reply["type"] = "alert.ack";
+        reply["reason"] = reason;
+        return push_event(make_message(reply));
+      }
+    } else {
+      error = "unknown type '" + req["type"].get<std::string>() + "' (\"alert\" or \"ping\")";
+    }
+    ++core.counters.errors;
+    push_event(make_message(error_line(error)));
+  }
+
+  void write() {
+    auto core = core_.lock();
+    if (!core || closed_ || (events_.empty() && !telemetry_)) return;
+    writing_ = true;
+    inflight_.clear();
+    buffers_.clear();
+    inflight_events_ = 0;
+    while (!events_.empty() && inflight_.size() < kMaxBatch) {
+      inflight_.push_back(std::move(events_.front()));
+      events_.pop_front();
+      ++inflight_events_;
+    }
+    inflight_telemetry_ = telemetry_ != nullptr;
+    if (telemetry_) inflight_.push_back(std::move(telemetry_));
+    telemetry_.reset();
+    for (const auto& m : inflight_) buffers_.emplace_back(m->data(), m->size());
+    write_timer_.expires_after(core->options.write_timeout);
+    write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
+      if (ec || self->closed_) return;
+      if (auto c = self->core_.lock()) ++c->counters.closed_slow;
+      spdlog::warn("twin client {} does not read: closed by the write deadline", self->peer_);
+      self->close();
+    });
+    asio::async_write(socket_, buffers_, [self = shared_from_this()](const boost::system::error_code& ec, std::size_t) {
+      self->write_timer_.cancel();
+      self->writing_ = false;
+      if (self->closed_) return;
+      if (ec) {
+        if (!is_normal_close(ec)) spdlog::debug("twin client {} write error: {}", self->peer_, ec.message());
+        return self->close();
+      }
+      if (auto c = self->core_.lock()) {
+        c->counters.events_sent += self->inflight_events_;
+        c->counters.telemetry_sent += self->inflight_telemetry_ ? 1U : 0U;
+      }
+      self->events_sent_ += self->inflight_events_;
+      self->telemetry_sent_ += self->inflight_telemetry_ ? 1U : 0U;
+      self->inflight_.clear();
+      self->write();
+    });
+  }
+
+  tcp::socket socket_;
+  asio::steady_timer write_timer_;
+  std::weak_ptr<TwinServer::Core> core_;
+  std::uint64_t id_;
+  std::string peer_;
+  std::array<char, 4096> rx_{};
+  std::string line_;
+  bool discarding_ = false;
+  std::deque<Message> events_;  // bounded by max_queued_events
+  Message telemetry_;           // the newest telemetry not yet written
+  std::vector<Message> inflight_;
+  std::vector<asio::const_buffer> buffers_;
+  std::size_t inflight_events_ = 0;
+  bool inflight_telemetry_ = false;
+  bool writing_ = false;
+  bool closed_ = false;
+  std::uint64_t telemetry_sent_ = 0;
+  std::uint64_t telemetry_dropped_ = 0;
+  std::uint64_t events_sent_ = 0;
+  std::uint64_t events_dropped_ = 0;
+};
+
+}  // namespace
+
+void TwinServer::Core::accept() {
+  acceptor.async_accept([self = shared_from_this()](const boost::system::error_code& ec, tcp::socket socket) {
+    if (self->stopped) return;
+    if (!ec) {
+      boost::system::error_code ignored;
+      if (self->sessions.size() >= self->options.max_clients) {
+        ++self->counters.rejected;
+        // One best-effort line (it fits any socket buffer), then close: the client learns why.
+        const std::string text = error_line("too many twin clients (max " +
+                                            std::to_string(self->options.max_clients) + ")").dump() + "\n";
+        socket.non_blocking(true, ignored);
+        (void)socket.write_some(asio::buffer(text), ignored);
+        socket.close(ignored);
+      } else {
+        socket.set_option(tcp::no_delay(true), ignored);
+        if (self->options.send_buffer_bytes > 0)
+          socket.set_option(asio::socket_base::send_buffer_size(self->options.send_buffer_bytes), ignored);
+        ++self->counters.accepted;
+        auto s = std::make_shared<TwinSession>(std::move(socket), self, ++self->next_id);
+        self->sessions.insert(s);
+        s->start();
+      }
+    } else if (ec == asio::error::operation_aborted) {
+      return;
+    }
+    self->accept();
+  });
+}
+
+void TwinServer::Core::schedule_telemetry() {
+  if (stopped) return;
+  next_telemetry += options.telemetry_period;
+  const auto now = Clock::now();
+  if (next_telemetry < now) next_telemetry = now;  // late: send at once, do not catch up
+  timer.expires_at(next_telemetry);
+  timer.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
+    if (ec || self->stopped) return;
+    self->send_telemetry();
+    self->schedule_telemetry();
+  });
+}
+
+void TwinServer::Core::send_telemetry() {
+  if (sessions.empty() || !telemetry) return;  // nobody listens: build nothing
+  json body = telemetry();
+  if (!body.is_object()) return;
+  body["type"] = "telemetry";
+  body["seq"] = ++counters.telemetry_built;
+  const Message m = make_message(body);
+  auto current = sessions;  // a write may close a session
+  for (const auto& s : current) s->push_telemetry(m);
+}
+
+TwinServer::TwinServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options,
+                       TelemetrySource telemetry, AlertHandler alert)
+    : core_(std::make_shared<Core>(io, endpoint, options, std::move(telemetry), std::move(alert))) {
+  if (options.telemetry_period <= std::chrono::nanoseconds::zero())
+    throw std::invalid_argument("TwinServer: telemetry_period must be positive");
+  if (options.max_clients == 0 || options.max_queued_events == 0 || options.max_line == 0)
+    throw std::invalid_argument("TwinServer: max_clients, max_queued_events and max_line must be positive");
+}
+
+TwinServer::~TwinServer() { stop(); }
+
+void TwinServer::start() {
+  core_->accept();
+  core_->next_telemetry = Clock::now();
+  core_->schedule_telemetry();
+}
+
+void TwinServer::stop() {
+  if (core_->stopped) return;
+  core_->stopped = true;
+  boost::system::error_code ignored;
+  core_->acceptor.close(ignored);
+  core_->timer.cancel();
+  auto sessions = core_->sessions;
+  for (const auto& s : sessions) s->close();
+  core_->sessions.clear();
+}
+
+void TwinServer::publish_event(const json& event) {
+  if (core_->stopped || core_->sessions.empty()) return;
+  json e = event.is_object() ? event : json{{"value", event}};
+  e["type"] = "event";
+  const Message m = make_message(e);
+  auto current = core_->sessions;
+  for (const auto& s : current) s->push_event(m);
+}
+
+tcp::endpoint TwinServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
+
+TwinServer::Counters TwinServer::counters() const {
+  Counters c = core_->counters;
+  c.clients = core_->sessions.size();
+  return c;
+}
+
+json TwinServer::metrics() const {
+  const Counters c = counters();
+  json per_client = json::array();
+  for (const auto& s : core_->sessions) per_client.push_back(s->metrics());
+  return {{"clients", c.clients},
+          {"accepted", c.accepted},
+          {"rejected", c.rejected},
+          {"closed_slow", c.closed_slow},
+          {"telemetry_built", c.telemetry_built},
+          {"telemetry_sent", c.telemetry_sent},
+          {"telemetry_dropped", c.telemetry_dropped},
+          {"events_sent", c.events_sent},
+          {"events_dropped", c.events_dropped},
+          {"dropped", c.telemetry_dropped + c.events_dropped},
+          {"alerts", c.alerts},
+          {"errors", c.errors},
+          {"max_queued", c.max_queued},
+          {"queue_limit", core_->options.max_queued_events + 1},
+          {"telemetry_period_us",
+           std::chrono::duration_cast<std::chrono::microseconds>(core_->options.telemetry_period).count()},
+          {"per_client", per_client}};
+}
+
+std::chrono::nanoseconds telemetry_period(double hz, double time_scale) noexcept {
+  const double wall_hz = std::min(hz * time_scale, kMaxTelemetryWallHz);
+  if (!(wall_hz > 0.0)) return std::chrono::seconds(1);
+  return std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(1e9 / wall_hz)));
+}
+
+double cell_seconds(const DaemonConfig& config, Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count() * config.time_scale;
+}
+
+json twin_event(const json& event, const DaemonConfig& config, Clock::time_point start) {
+  json e = event.is_object() ? event : json{{"value", event}};
+  if (e.contains("t")) {
+    json unix_time = e["t"];
+    e["unix_time"] = std::move(unix_time);
+  }
+  e["t"] = cell_seconds(config, start);
+  return e;
+}
+
+json cell_telemetry(const Cell& cell, const DaemonConfig& config, Clock::time_point start) {
+  const auto robots = cell.robots();
+  json list = json::array();
+  for (std::size_t i = 0; i < robots.size(); ++i) {
+    const auto& r = robots[i];
+    list.push_back({{"name", config.stations[i].name},
+                    {"y", r.y},
+                    {"joints", r.joints},
+                    {"state", std::string(protocol::to_string(r.state))},
+                    {"link", r.link_up}});
+  }
+  return {{"t", cell_seconds(config, start)},
+          {"step", cell.loop_steps()},
+          {"mode", to_string(cell.mode())},
+          {"robots", list}};
+}
+
+}  // namespace hbeam::daemon

@@ -1,0 +1,282 @@
+// A station killed mid-job and restarted: the cell stops safely (fault latched, the others stopped and
+// SAFE), reconnects, resumes after an authorised reset and resume, and finishes every plate exactly
+// once. And the token: every command that changes the cell is refused without the right one.
+
+#include "hbeam/daemon/daemon.hpp"  // first: Asio headers
+
+#include <gtest/gtest.h>
+
+#include <map>
+#include <memory>
+#include <thread>
+
+#include "hbeam/station/station_server.hpp"
+#include "test_support.hpp"
+
+namespace hbeam::daemon {
+namespace {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+using nlohmann::json;
+using test::LineClient;
+using test::query;
+using test::TempDir;
+using test::wait_status;
+using namespace std::chrono_literals;
+
+constexpr double kTimeScale = 50.0;
+
+/// Five stations on their own io_context and thread, like separate machines; one can be killed and
+/// started again on the same port.
+class Stations {
+ public:
+  explicit Stations(const DaemonConfig& c) : cfg_(c) {
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+      servers_.push_back(make(i, 0));
+      ports_[i] = servers_.back()->local_endpoint().port();
+      servers_.back()->start();
+    }
+    thread_ = std::thread([this] {
+      auto guard = asio::make_work_guard(io_);
+      io_.run();
+    });
+  }
+  ~Stations() {
+    for (auto& s : servers_) s->stop();
+    for (auto& s : dead_) s->stop();
+    io_.stop();
+    if (thread_.joinable()) thread_.join();
+  }
+  Stations(const Stations&) = delete;
+  Stations& operator=(const Stations&) = delete;
+
+  /// Kills station i (its sessions close as when it loses power) and powers it on again after a while.
+  void kill_and_restart(std::size_t i, std::chrono::milliseconds down) {
+    servers_[i]->stop();
+    std::this_thread::sleep_for(down);
+    // The stopped server is kept (destroying it while the io_context runs is not allowed).
+    dead_.push_back(std::move(servers_[i]));
+    servers_[i] = make(i, ports_[i]);
+    servers_[i]->start();
+  }
+  [[nodiscard]] std::uint16_t port(std::size_t i) const { return ports_[i]; }
+
+ private:
+  std::unique_ptr<station::StationServer> make(std::size_t i, std::uint16_t port) {
+    const auto& s = cfg_.stations[i];
+    station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
+    sc.time_scale = cfg_.time_scale;
+    sc.step_dt = cfg_.cell.dt;
+    sc.grip_steps = static_cast<std::uint16_t>(cfg_.cell.grip_steps);
+    sc.rivet_steps = static_cast<std::uint16_t>(cfg_.cell.rivet_weld_steps);
+    sc.weld_steps = static_cast<std::uint16_t>(cfg_.cell.rivet_weld_steps);
+    return std::make_unique<station::StationServer>(io_, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), port));
+  }
+
+  DaemonConfig cfg_;
+  asio::io_context io_;
+  std::vector<std::unique_ptr<station::StationServer>> servers_;
+  std::vector<std::unique_ptr<station::StationServer>> dead_;
+  std::array<std::uint16_t, sim::kAgentCount> ports_{};
+  std::thread thread_;
+};
+
+DaemonConfig base_config(const TempDir& dir) {
+  DaemonConfig c;
+  c.time_scale = kTimeScale;
+  c.status_port = 0;
+  c.twin_port = 0;
+  c.db = dir.file("record.db");
+  c.token_file = dir.file("token");
+  c.backoff_min = 50ms;
+  c.backoff_max = 200ms;
+  return c;
+}
+
+/// A daemon on its own thread, stopped as by SIGTERM and joined at destruction.
+class RunningDaemon {
+ public:
+  explicit RunningDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
+    thread_ = std::thread([this] { exit_code_ = daemon_->run(); });
+  }
+  ~RunningDaemon() { stop(); }
+  RunningDaemon(const RunningDaemon&) = delete;
+  RunningDaemon& operator=(const RunningDaemon&) = delete;
+  int stop() {
+    if (thread_.joinable()) {
+      daemon_->request_stop();
+      thread_.join();
+    }
+    return exit_code_;
+  }
+  Daemon* operator->() { return daemon_.get(); }
+
+ private:
+  std::unique_ptr<Daemon> daemon_;
+  std::thread thread_;
+  int exit_code_ = -1;
+};
+
+bool all_operational(const json& s) {
+  for (const auto& r : s["robots"])
+    if (r["state"] != "OPERATIONAL") return false;
+  return true;
+}
+
+/// Kills the station of `victim` ("G" or the cooperating welder) while G and a welder cooperate on a plate.
+void run_kill_scenario(bool kill_gripper) {
+  TempDir dir;
+  DaemonConfig cfg = base_config(dir);
+  Stations stations(cfg);
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    cfg.stations[i].host = "127.0.0.1";
+    cfg.stations[i].port = stations.port(i);
+  }
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  ASSERT_TRUE(wait_status(c, all_operational, 20s));
+  const std::string tok = d->token();
+
+  constexpr int kPlates = 6;
+  auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 5}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
+
+  // Mid-job, while a plate is being riveted and welded (its programs are running on the stations).
+  auto s = wait_status(
+      c,
+      [](const json& x) {
+        if (!x["job"].is_object() || x["job"]["plates_done"].get<int>() < 1) return false;
+        if (x["job"]["gripper_phase"] != "cooperating") return false;
+        for (const auto& rb : x["robots"])
+          if (rb["program"] == "weld") return true;
+        return false;
+      },
+      60s);
+  ASSERT_TRUE(s && (*s)["job"].is_object()) << (s ? s->dump() : "");
+  std::size_t victim = 0;
+  if (!kill_gripper) {
+    for (std::size_t i = 1; i < sim::kAgentCount; ++i)
+      if ((*s)["robots"][i]["program"] == "weld") victim = i;
+    ASSERT_NE(victim, 0U);
+  }
+  const std::string victim_name = cfg.stations[victim].name;
+  stations.kill_and_restart(victim, 100ms);
+
+  // The cell stops safely: a latched link fault naming the station, the other stations stopped in SAFE.
+  s = wait_status(c, [](const json& x) { return x["state"] == "fault"; }, 10s);
+  ASSERT_TRUE(s && (*s)["state"] == "fault") << (s ? s->dump() : "");
+  EXPECT_EQ((*s)["fault"]["code"], "link_lost");
+  EXPECT_NE((*s)["fault"]["message"].get<std::string>().find(victim_name), std::string::npos) << s->dump();
+  s = wait_status(
+      c,
+      [&](const json& x) {
+        for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+          const auto& rb = x["robots"][i];
+          if (rb["link"] != "up" || rb["state"] != "SAFE" || rb["y"] != rb["target_y"]) return false;
+        }
+        return true;
+      },
+      20s);  // the victim reconnects too (it powers on in INIT and is brought to SAFE)
+  ASSERT_TRUE(s) << "no status";
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    const auto& rb = (*s)["robots"][i];
+    EXPECT_EQ(rb["link"], "up") << i;
+    EXPECT_EQ(rb["state"], "SAFE") << i;
+    EXPECT_EQ(rb["y"], rb["target_y"]) << "robot " << i << " still moving";
+  }
+  EXPECT_EQ((*s)["state"], "fault") << "the fault stays latched after the reconnect";
+
+  // Neither resume nor a new job without reset; reset and resume need the token.
+  r = c.request({{"cmd", "job.resume"}, {"token", tok}});
+  ASSERT_TRUE(r);
+  EXPECT_FALSE((*r)["ok"].get<bool>());
+  r = c.request({{"cmd", "reset"}, {"token", "not-the-token"}});
+  ASSERT_TRUE(r);
+  EXPECT_FALSE((*r)["ok"].get<bool>());
+  r = c.request({{"cmd", "reset"}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
+  EXPECT_EQ((*r)["result"]["state"], "paused");
+  r = c.request({{"cmd", "job.resume"}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
+
+  s = wait_status(c, [](const json& x) { return x["state"] == "idle" && x["last_job"].is_object(); }, 90s);
+  ASSERT_TRUE(s && (*s)["last_job"].is_object()) << (s ? s->dump() : "");
+  EXPECT_EQ((*s)["last_job"]["status"], "done");
+  EXPECT_EQ(d.stop(), 0);
+
+  // The record: every plate done exactly once; the fault recorded and cleared.
+  const auto done = query(cfg.db, "SELECT idx FROM plates WHERE status='done'");
+  EXPECT_EQ(done.size(), static_cast<std::size_t>(kPlates));
+  std::map<std::string, int> n;
+  for (const auto& row : query(cfg.db, "SELECT plate FROM events WHERE kind='plate.done'")) ++n[row[0]];
+  EXPECT_EQ(n.size(), static_cast<std::size_t>(kPlates));
+  for (const auto& [plate, k] : n) EXPECT_EQ(k, 1) << "plate " << plate;
+  // No plate started again after it was done.
+  const auto restarted = query(cfg.db, "SELECT e.plate FROM events e, events d WHERE e.kind='plate.start' AND "
+                                       "d.kind='plate.done' AND e.plate=d.plate AND e.id > d.id");
+  EXPECT_TRUE(restarted.empty());
+  const auto faults = query(cfg.db, "SELECT code, cleared_at FROM faults");
+  ASSERT_EQ(faults.size(), 1U);
+  EXPECT_EQ(faults[0][0], "link_lost");
+  EXPECT_FALSE(faults[0][1].empty());
+  EXPECT_EQ(query(cfg.db, "SELECT status FROM jobs")[0][0], "done");
+}
+
+TEST(StationFault, WelderKilledWhileWeldingThenRestarted) { run_kill_scenario(false); }
+
+TEST(StationFault, GripperKilledWhileRivetingThenRestarted) { run_kill_scenario(true); }
+
+TEST(StationFault, EveryCellChangingCommandNeedsTheToken) {
+  TempDir dir;
+  DaemonConfig cfg = base_config(dir);
+  cfg.emulate = true;
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  ASSERT_TRUE(wait_status(c, all_operational, 20s));
+  const std::vector<json> commands = {
+      {{"cmd", "job.start"}, {"count", 2}, {"seed", 1}},
+      {{"cmd", "job.start"}, {"plates", {{{"side", 0}, {"y", 2.0}}}}},
+      {{"cmd", "job.pause"}},
+      {{"cmd", "job.resume"}},
+      {{"cmd", "estop"}},
+      {{"cmd", "reset"}},
+  };
+  const std::string tok = d->token();
+  const std::vector<json> bad_tokens = {nullptr, "", "wrong", tok + "x", tok.substr(1), 42, json::array({tok})};
+  for (const auto& cmd : commands) {
+    for (const auto& t : bad_tokens) {
+      json req = cmd;
+      if (!t.is_null()) req["token"] = t;
+      const auto r = c.request(req);
+      ASSERT_TRUE(r) << req.dump();
+      EXPECT_FALSE((*r)["ok"].get<bool>()) << req.dump();
+      EXPECT_NE((*r).value("error", "").find("token"), std::string::npos) << req.dump() << " -> " << r->dump();
+    }
+  }
+  // The cell is unharmed: idle, no fault, no job recorded; reads need no token.
+  const auto st = c.request({{"cmd", "status"}});
+  ASSERT_TRUE(st && (*st)["ok"].get<bool>());
+  EXPECT_EQ((*st)["result"]["state"], "idle");
+  EXPECT_TRUE((*st)["result"]["fault"].is_null());
+  EXPECT_TRUE(query(cfg.db, "SELECT id FROM jobs").empty());
+  EXPECT_TRUE(query(cfg.db, "SELECT id FROM faults").empty());
+  for (const char* read : {"metrics", "history"}) {
+    const auto r = c.request({{"cmd", read}});
+    ASSERT_TRUE(r);
+    EXPECT_TRUE((*r)["ok"].get<bool>()) << read;
+  }
+  // With the token the same commands go through (estop then reset).
+  auto r = c.request({{"cmd", "estop"}, {"reason", "token test"}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
+  auto s = wait_status(c, [](const json& x) { return x["state"] == "fault"; }, 10s);
+  ASSERT_TRUE(s);
+  EXPECT_NE((*s)["fault"]["message"].get<std::string>().find("token test"), std::string::npos);
+  r = c.request({{"cmd", "reset"}, {"token", tok}});
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
+}
+
+}  // namespace
+}  // namespace hbeam::daemon
