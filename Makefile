@@ -5,7 +5,8 @@ WERROR  ?= OFF
 CMAKE_FLAGS ?=
 
 DEPS := cmake ninja-build g++ pkg-config libboost1.81-dev libeigen3-dev nlohmann-json3-dev libspdlog-dev \
-        libgtest-dev libgmock-dev libbenchmark-dev libsqlite3-dev libsystemd-dev libmodbus-dev gnuplot-nox
+        libgtest-dev libgmock-dev libbenchmark-dev libsqlite3-dev libsystemd-dev libmodbus-dev gnuplot-nox \
+        chromium nodejs npm
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
@@ -13,9 +14,11 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 all: build
 
-# Installs only what is missing; silent when everything is there.
+# Installs only what is missing; silent when everything is there. npm counts as there when one is on
+# PATH (NodeSource's nodejs ships its own npm and conflicts with Debian's).
 deps:
 	@missing=""; for p in $(DEPS); do \
+	  if [ "$$p" = npm ] && command -v npm >/dev/null; then continue; fi; \
 	  dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q '^install ok installed$$' || missing="$$missing $$p"; \
 	done; \
 	if [ -n "$$missing" ]; then \
@@ -31,7 +34,14 @@ configure: $(BUILD)/build.ninja
 build: deps configure
 	cmake --build $(BUILD) -j $(JOBS)
 
-test: build
+# The browser check's playwright-core, pinned in tests/web/package-lock.json, driving the system
+# chromium (no browser download); reinstalled only when the lock file changes.
+WEB_NODE := tests/web/node_modules/.package-lock.json
+$(WEB_NODE): tests/web/package-lock.json tests/web/package.json | deps
+	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix tests/web --no-audit --no-fund --silent
+	@touch $@
+
+test: build $(WEB_NODE)
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS) --timeout 300
 
 # hbeamd with its emulated stations, one 8-plate job run by hbeamctl, its result, a clean SIGTERM.

@@ -23,6 +23,14 @@ if(HBEAM_SANITIZE)
   target_link_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers})
 endif()
 
+# Fuzzing builds (clang): every library carries coverage instrumentation and ASan/UBSan, so that a
+# harness linking a module library explores and checks its code, not only the harness's own.
+if(HBEAM_BUILD_FUZZERS AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  target_compile_options(hbeam_options INTERFACE -g -fsanitize=fuzzer-no-link,address,undefined
+                                                 -fno-sanitize-recover=undefined)
+  target_link_options(hbeam_options INTERFACE -fsanitize=address,undefined)
+endif()
+
 # A module library: sources under src/, public headers under include/hbeam/<module>/.
 function(hbeam_add_module name)
   cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})

@@ -1,6 +1,6 @@
 # Installation and packaging: `cmake --install BUILD [--prefix P]` and `cpack` (a .deb named hbeam-cell).
 # Binaries go to bin, the systemd unit to lib/systemd/system, the default config to /etc/hbeam and the
-# shipped models to share/hbeam/models. Included from the top-level CMakeLists.txt.
+# shipped models to share/hbeam/models, the web page to share/hbeam/web. Included from the top-level CMakeLists.txt.
 include(GNUInstallDirs)
 
 set(hbeam_install_programs hbeamd hbeamctl hbeam-twin hbeam-eval hbeam-station hbeam-train)
@@ -38,6 +38,9 @@ file(GLOB hbeam_models ${CMAKE_CURRENT_SOURCE_DIR}/models/*.hbm)
 if(hbeam_models)
   install(FILES ${hbeam_models} DESTINATION ${CMAKE_INSTALL_DATADIR}/hbeam/models COMPONENT runtime)
 endif()
+# The browser twin's page (hbeamd serves it; the installed hbeamd.json names this folder).
+install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/web/ DESTINATION ${CMAKE_INSTALL_DATADIR}/hbeam/web COMPONENT runtime
+        FILES_MATCHING PATTERN "*.html" PATTERN "*.js" PATTERN "*.css" PATTERN "*.svg" PATTERN "*.png")
 install(FILES README.md docs/service.md DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime OPTIONAL)
 
 # CPack: one Debian package with the runtime dependencies of the binaries.

@@ -14,9 +14,24 @@ hbeam_add_module(daemon
     src/station_link.cpp
     src/status_server.cpp
     src/twin_server.cpp
+    src/prometheus.cpp
+    src/web_server.cpp
   PUBLIC_DEPS hbeam::sim hbeam::policy hbeam::station nlohmann_json::nlohmann_json Boost::headers
               Threads::Threads
   PRIVATE_DEPS SQLite::SQLite3 PkgConfig::LIBSYSTEMD spdlog::spdlog)
 
+# A build-tree hbeamd serves the repository's web/ when no web_root is configured (daemon_config.hpp).
+target_compile_definitions(hbeam_daemon PRIVATE HBEAM_SOURCE_WEB_DIR="${PROJECT_SOURCE_DIR}/web")
+
 add_executable(hbeamd src/main.cpp)
 target_link_libraries(hbeamd PRIVATE hbeam::daemon spdlog::spdlog hbeam::options)
+
+# libFuzzer harnesses for the configuration loader and the status/control request handler: clang
+# only. The module libraries carry the instrumentation (cmake/HbeamOptions.cmake).
+if(HBEAM_BUILD_FUZZERS AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  foreach(fuzzer config_fuzzer control_request_fuzzer)
+    add_executable(${fuzzer} fuzz/${fuzzer}.cpp)
+    target_link_options(${fuzzer} PRIVATE -fsanitize=fuzzer)
+    target_link_libraries(${fuzzer} PRIVATE hbeam::daemon hbeam::options)
+  endforeach()
+endif()

@@ -66,6 +66,9 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
     links_[i] = std::make_unique<StationLink>(io.get_executor(), s.name, s.role, s.id, endpoints[i], timing);
     links_[i]->set_handlers([this, i](const p::StateReply& st) { on_link_up(i, st); },
                             [this, i](std::error_code ec) { on_link_down(i, ec); });
+    links_[i]->set_round_trip_observer([this, i](Clock::duration d) {
+      histograms_.round_trip[i].observe(std::chrono::duration_cast<std::chrono::nanoseconds>(d));
+    });
   }
   if (!config.model.empty()) {
     try {
@@ -224,6 +227,7 @@ void Cell::on_reads_done() {
   ++loop_steps_;
   const std::uint32_t read_us = micros_since(read_started_);
   last_read_us_ = read_us;
+  histograms_.read_five.observe(static_cast<double>(read_us) * 1e-6);
   if (read_latency_us_.size() < kLatencyRing)
     read_latency_us_.push_back(read_us);
   else
@@ -386,7 +390,10 @@ void Cell::advance_job() {
     step_latency_us_.push_back(step_us);
   else
     step_latency_us_[step_latency_next_++ % kLatencyRing] = step_us;
-  if (step_observer_) step_observer_({last_read_us_, decide_us, step_us});
+  histograms_.decide.observe(static_cast<double>(decide_us) * 1e-6);
+  histograms_.step.observe(static_cast<double>(step_us) * 1e-6);
+  last_step_ = {last_read_us_, decide_us, step_us};
+  if (step_observer_) step_observer_(last_step_);
 
   ++j.step;
   if (j.step % kLookaheadEverySteps == 0) run_lookahead(false);
@@ -655,6 +662,7 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
   mode_before_fault_ = mode_;
   mode_ = Mode::kFault;
   ++faults_latched_;
+  ++faults_by_kind_[code];
   std::int64_t id = 0;
   const std::int64_t job = job_ ? job_->id : 0;
   if (auto ec = record_.add_fault(job, code, message, id)) spdlog::error("cannot record the fault: {}", ec.message());
@@ -768,6 +776,8 @@ json Cell::status() const {
             {"fault", fault_},
             {"controller", controller_->name()},
             {"time_scale", config_.time_scale},
+            {"beam_length", config_.cell.beam_length},
+            {"dt", config_.cell.dt},
             {"robots", robots},
             {"last_job", last_job_},
             {"latency",
@@ -779,6 +789,16 @@ json Cell::status() const {
     int in_progress = a.coop_plate >= 0 ? 1 : 0;
     const double step_s = config_.cell.dt;
     const int remaining = std::max(0, a.eta_makespan_steps - a.step);
+    const sim::CellState live = live_state();  // the cooperation's plate counts as in progress
+    json plates = json::array();
+    for (std::size_t p = 0; p < a.job.size(); ++p) {
+      const sim::PlateStatus ps = live.plates[p];
+      plates.push_back({{"y", a.job[p].y},
+                        {"side", a.job[p].side},
+                        {"status", ps == sim::PlateStatus::kDone         ? "done"
+                                   : ps == sim::PlateStatus::kInProgress ? "in_progress"
+                                                                         : "pending"}});
+    }
     j["job"] = {{"id", a.id},
                 {"plates_total", a.job.size()},
                 {"plates_done", a.plates_done},
@@ -789,7 +809,8 @@ json Cell::status() const {
                 {"predicted_steps", a.predicted_steps},
                 {"eta_makespan_steps", a.eta_makespan_steps},
                 {"eta_s", remaining * step_s / config_.time_scale},
-                {"gripper_phase", to_string_phase(live_state().gripper_phase)}};
+                {"gripper_phase", to_string_phase(live.gripper_phase)},
+                {"plates", plates}};
   } else {
     j["job"] = nullptr;
   }
@@ -800,7 +821,16 @@ json Cell::status() const {
 json Cell::metrics() const {
   json links = json::array();
   for (const auto& l : links_)
-    links.push_back({{"name", l->name()}, {"up", l->up()}, {"connects", l->connects()}, {"failures", l->failures()}});
+    links.push_back({{"name", l->name()},
+                     {"up", l->up()},
+                     {"connects", l->connects()},
+                     {"failures", l->failures()},
+                     {"frames_sent", l->frames_sent()},
+                     {"frames_received", l->frames_received()},
+                     {"frames_rejected",
+                      {{"stale", l->stale_replies()}, {"unknown", l->unknown_replies()}, {"malformed", l->bad_frames()}}}});
+  json faults = json::object();
+  for (const auto& [code, n] : faults_by_kind_) faults[code] = n;
   return {{"loop_steps", loop_steps_},
           {"overruns", overruns_},
           {"transit_holds", transit_holds_},
@@ -811,6 +841,7 @@ json Cell::metrics() const {
           {"plates_completed", plates_completed_},
           {"jobs_completed", jobs_completed_},
           {"faults_latched", faults_latched_},
+          {"faults_by_kind", faults},
           {"lookaheads", lookaheads_},
           {"links", links},
           {"latency",

@@ -3,12 +3,16 @@
 #include <spdlog/spdlog.h>
 #include <systemd/sd-daemon.h>
 
+#include <algorithm>
 #include <csignal>
+#include <filesystem>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/health_check.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/status_server.hpp"
 #include "hbeam/daemon/twin_server.hpp"
+#include "hbeam/daemon/web_server.hpp"
 #include "hbeam/station/station_server.hpp"
 
 namespace hbeam::daemon {
@@ -71,10 +75,12 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   try {
     status_ = std::make_unique<StatusServer>(io_, status_ep, so, [this](std::string_view line) {
       nlohmann::json reply = handle_control_request(*cell_, token_, line);
-      // The twin server's counters join the cell's metrics.
+      // The twin and web servers' counters join the cell's metrics.
       if (twin_ && line.find("metrics") != std::string_view::npos && reply.value("ok", false) &&
-          reply["result"].is_object() && reply["result"].contains("loop_steps"))
+          reply["result"].is_object() && reply["result"].contains("loop_steps")) {
         reply["result"]["twin"] = twin_->metrics();
+        if (web_) reply["result"]["web"] = web_->metrics();
+      }
       return reply;
     });
   } catch (const boost::system::system_error& e) {
@@ -101,11 +107,63 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
                       ": " + e.code().message());
   }
   twin_port_ = twin_->local_endpoint().port();
+
+  // The web server: the page, the same stream as the twin's over /ws, /status, /metrics, /healthz.
+  std::string web_root = config_.web_root;
+  if (!web_root.empty() && !std::filesystem::is_directory(web_root)) {
+    spdlog::warn("web_root '{}' is not a directory; using the default", web_root);
+    web_root.clear();
+  }
+  if (web_root.empty()) web_root = default_web_root();
+  if (web_root.empty()) spdlog::warn("web: no page files found; only /ws, /status, /metrics and /healthz are served");
+  WebServer::Options wo;
+  wo.web_root = web_root;
+  wo.allowed_origins = config_.web_allowed_origins;
+  wo.max_clients = config_.web_max_clients;
+  wo.max_message = std::min<std::size_t>(config_.max_line, wo.max_message);
+  wo.write_timeout = config_.client_write_timeout;
+  wo.telemetry_period = to.telemetry_period;  // the twin stream's rate
+  WebServer::Callbacks wc;
+  wc.status = [this] { return cell_->status(); };
+  wc.telemetry = [this] {
+    nlohmann::json t = cell_telemetry(*cell_, config_, started_);
+    t["step_us"] = cell_->last_step().step_us;  // the page's latency plot
+    return t;
+  };
+  const auto stall_after = std::max<std::chrono::milliseconds>(
+      std::chrono::milliseconds(1000),
+      std::chrono::duration_cast<std::chrono::milliseconds>(20 * config_.step_period()));
+  wc.health = [this, check = HealthCheck(stall_after)]() mutable { return check(cell_->metrics()); };
+  wc.metrics_text = [this] {
+    prometheus::MetricsSnapshot snap;
+    snap.cell = cell_->metrics();
+    snap.mode = to_string(cell_->mode());
+    snap.histograms = &cell_->histograms();
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) snap.station_names[i] = config_.stations[i].name;
+    if (twin_) snap.twin = twin_->metrics();
+    if (web_) {
+      const auto c = web_->counters();
+      snap.web = prometheus::ServerFigures{c.clients, c.telemetry_dropped, c.events_dropped, c.sent};
+    }
+    return prometheus::render_metrics(snap);
+  };
+  try {
+    web_ = std::make_unique<WebServer>(io_, tcp::endpoint(status_ep.address(), config_.web_port), wo, wc);
+  } catch (const boost::system::system_error& e) {
+    throw ConfigError("web_port: cannot listen on " + config_.bind + ":" + std::to_string(config_.web_port) + ": " +
+                      e.code().message());
+  }
+  web_port_ = web_->local_endpoint().port();
+
   cell_->set_event_sink([this](const nlohmann::json& event) {
-    if (twin_) twin_->publish_event(twin_event(event, config_, started_));
+    const nlohmann::json e = twin_event(event, config_, started_);
+    if (twin_) twin_->publish_event(e);
+    if (web_) web_->publish_event(e);
   });
-  spdlog::info("hbeamd: status on {}:{}, twin on {}:{}, time scale {}, controller {}, record '{}'", config_.bind,
-               status_port_, config_.bind, twin_port_, config_.time_scale, cell_->controller_name(), config_.db);
+  spdlog::info("hbeamd: status on {}:{}, twin on {}:{}, web on {}:{}, time scale {}, controller {}, record '{}'",
+               config_.bind, status_port_, config_.bind, twin_port_, config_.bind, web_port_, config_.time_scale,
+               cell_->controller_name(), config_.db);
+  if (!web_root.empty()) spdlog::info("web: page files from '{}'", web_root);
 
   if (handle_signals) {
     signals_.add(SIGTERM);
@@ -123,6 +181,7 @@ Daemon::~Daemon() {
   if (station_thread_.joinable()) station_thread_.join();
   status_.reset();
   if (cell_) cell_->set_event_sink(nullptr);
+  web_.reset();
   twin_.reset();
   cell_.reset();
   stations_.clear();
@@ -160,11 +219,12 @@ int Daemon::run() {
   }
   status_->start();
   twin_->start();
+  web_->start();
   cell_->start();
   if (sd_watchdog_enabled(0, &watchdog_usec_) <= 0) watchdog_usec_ = 0;
   arm_watchdog();
-  sd_notifyf(0, "READY=1\nSTATUS=status port %u, twin port %u", static_cast<unsigned>(status_port_),
-             static_cast<unsigned>(twin_port_));
+  sd_notifyf(0, "READY=1\nSTATUS=status port %u, twin port %u, web port %u", static_cast<unsigned>(status_port_),
+             static_cast<unsigned>(twin_port_), static_cast<unsigned>(web_port_));
   if (stop_requested_) asio::post(io_, [this] { shutdown(); });
   io_.run();
   if (station_io_) {
@@ -182,6 +242,7 @@ void Daemon::shutdown() {
   sd_notify(0, "STOPPING=1");
   status_->stop();
   twin_->stop();
+  web_->stop();
   watchdog_timer_.cancel();
   cell_->shutdown([this] {
     record_->checkpoint();

@@ -8,6 +8,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <random>
@@ -28,11 +29,20 @@ T get_number(const json& j, const std::string& key) {
   if (!j.is_number()) throw ConfigError(key_error(key, "expected a number"));
   if constexpr (std::is_integral_v<T>) {
     if (!j.is_number_integer() && !j.is_number_unsigned()) throw ConfigError(key_error(key, "expected an integer"));
-    const auto v = j.get<std::int64_t>();
-    if (v < static_cast<std::int64_t>(std::numeric_limits<T>::min()) ||
-        v > static_cast<std::int64_t>(std::numeric_limits<T>::max()))
-      throw ConfigError(key_error(key, "out of range"));
-    return static_cast<T>(v);
+    if constexpr (std::is_unsigned_v<T>) {
+      // Compared as unsigned: T's maximum may not fit an int64 (size_t).
+      if (!j.is_number_unsigned() && j.get<std::int64_t>() < 0) throw ConfigError(key_error(key, "out of range"));
+      const auto u = j.get<std::uint64_t>();
+      if (u > static_cast<std::uint64_t>(std::numeric_limits<T>::max()))
+        throw ConfigError(key_error(key, "out of range"));
+      return static_cast<T>(u);
+    } else {
+      const auto v = j.get<std::int64_t>();
+      if (v < static_cast<std::int64_t>(std::numeric_limits<T>::min()) ||
+          v > static_cast<std::int64_t>(std::numeric_limits<T>::max()))
+        throw ConfigError(key_error(key, "out of range"));
+      return static_cast<T>(v);
+    }
   } else {
     return j.get<T>();
   }
@@ -157,6 +167,17 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
       c.telemetry_hz = get_number<double>(v, k);
     } else if (k == "twin_max_clients") {
       c.twin_max_clients = get_number<std::size_t>(v, k);
+    } else if (k == "web_port") {
+      c.web_port = get_number<std::uint16_t>(v, k);
+    } else if (k == "web_root") {
+      c.web_root = get_string(v, k);
+    } else if (k == "web_allowed_origins") {
+      if (!v.is_array()) throw ConfigError(key_error(k, "expected an array of strings"));
+      c.web_allowed_origins.clear();
+      for (std::size_t i = 0; i < v.size(); ++i)
+        c.web_allowed_origins.push_back(get_string(v[i], k + "[" + std::to_string(i) + "]"));
+    } else if (k == "web_max_clients") {
+      c.web_max_clients = get_number<std::size_t>(v, k);
     } else {
       throw ConfigError(key_error(k, "unknown key"));
     }
@@ -196,6 +217,11 @@ void DaemonConfig::validate() const {
   if (max_clients == 0) throw ConfigError("max_clients: must be at least 1");
   if (!(telemetry_hz > 0.0) || telemetry_hz > 1000.0) throw ConfigError("telemetry_hz: must be in (0, 1000]");
   if (twin_max_clients == 0) throw ConfigError("twin_max_clients: must be at least 1");
+  if (web_max_clients == 0) throw ConfigError("web_max_clients: must be at least 1");
+  for (const auto& o : web_allowed_origins) {
+    if (o.rfind("http://", 0) != 0 && o.rfind("https://", 0) != 0)
+      throw ConfigError("web_allowed_origins: '" + o + "' is not an origin (http://host[:port])");
+  }
   if (db.empty()) throw ConfigError("db: empty path");
   if (token_file.empty()) throw ConfigError("token_file: empty path");
 }
@@ -227,19 +253,26 @@ json DaemonConfig::to_json() const {
           {"max_line", max_line},
           {"max_clients", max_clients},
           {"telemetry_hz", telemetry_hz},
-          {"twin_max_clients", twin_max_clients}};
+          {"twin_max_clients", twin_max_clients},
+          {"web_port", web_port},
+          {"web_root", web_root},
+          {"web_allowed_origins", web_allowed_origins},
+          {"web_max_clients", web_max_clients}};
 }
 
 const char* usage() noexcept {
   return "usage: hbeamd [--config FILE] [--emulate] [--time-scale K] [--model FILE] [--bind ADDR]\n"
-         "              [--status-port P] [--twin-port P] [--telemetry-hz HZ] [--db FILE] [--token-file FILE]\n"
+         "              [--status-port P] [--twin-port P] [--web-port P] [--web-root DIR] [--telemetry-hz HZ]\n"
+         "              [--db FILE] [--token-file FILE]\n"
          "  --config FILE      JSON configuration (flags override it)\n"
          "  --emulate          run the five stations in-process on loopback\n"
          "  --time-scale K     station seconds per wall second, (0, 1000]\n"
          "  --model FILE       learned model (falls back to the planner when it cannot be used)\n"
-         "  --bind ADDR        address of the status and twin servers (default 127.0.0.1)\n"
+         "  --bind ADDR        address of the status, twin and web servers (default 127.0.0.1)\n"
          "  --status-port P    status/control port (0 = ephemeral; the bound port is logged)\n"
          "  --twin-port P      twin stream port (0 = ephemeral)\n"
+         "  --web-port P       web page, /ws, /metrics, /healthz port (default 7402; 0 = ephemeral)\n"
+         "  --web-root DIR     the page's files (default: installed share/hbeam/web, else the source tree's)\n"
          "  --telemetry-hz HZ  twin telemetry rate in cell (scaled) time, (0, 1000], default 50\n"
          "  --db FILE          SQLite production record\n"
          "  --token-file FILE  control token (created 0600 when missing)\n";
@@ -278,6 +311,10 @@ CommandLine parse_command_line(int argc, const char* const* argv) {
       cl.config.status_port = parse_port(flag, value);
     } else if (flag == "--twin-port") {
       cl.config.twin_port = parse_port(flag, value);
+    } else if (flag == "--web-port") {
+      cl.config.web_port = parse_port(flag, value);
+    } else if (flag == "--web-root") {
+      cl.config.web_root = std::string(value);
     } else if (flag == "--telemetry-hz") {
       cl.config.telemetry_hz = parse_flag_number<double>(flag, value);
     } else if (flag == "--db") {
@@ -290,6 +327,22 @@ CommandLine parse_command_line(int argc, const char* const* argv) {
   }
   cl.config.validate();
   return cl;
+}
+
+std::string default_web_root() {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  // Installed: PREFIX/bin/hbeamd next to PREFIX/share/hbeam/web, whatever the prefix (.deb or not).
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const fs::path installed = exe.parent_path().parent_path() / "share" / "hbeam" / "web";
+    if (fs::is_regular_file(installed / "index.html", ec)) return installed.string();
+  }
+#ifdef HBEAM_SOURCE_WEB_DIR
+  // A build-tree hbeamd: the repository's web/.
+  if (fs::is_regular_file(fs::path(HBEAM_SOURCE_WEB_DIR) / "index.html", ec)) return HBEAM_SOURCE_WEB_DIR;
+#endif
+  return {};
 }
 
 std::string load_or_create_token(const std::string& path) {

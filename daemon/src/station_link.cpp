@@ -74,8 +74,10 @@ void StationLink::connect() {
 void StationLink::on_connected() {
   const std::uint64_t gen = generation_;
   // The bring-up runs outside the request queue: nothing else may talk to the station before it.
-  client_.async_call(p::IdentifyRequest{}, timing_.request_timeout, [this, gen](std::error_code ec,
-                                                                                 p::IdentifyReply who) {
+  const auto sent = std::chrono::steady_clock::now();
+  client_.async_call(p::IdentifyRequest{}, timing_.request_timeout, [this, gen, sent](std::error_code ec,
+                                                                                       p::IdentifyReply who) {
+    count_reply(ec, std::chrono::steady_clock::now() - sent);
     if (gen != generation_ || stopped_) return;
     if (ec) {
       spdlog::warn("link {}: identify failed: {}", name_, ec.message());
@@ -90,8 +92,10 @@ void StationLink::on_connected() {
       return retry_later();
     }
     client_.set_station_id(id_);
-    client_.async_call(p::ReadStateRequest{}, timing_.request_timeout, [this, gen](std::error_code ec2,
-                                                                                    p::StateReply st) {
+    const auto sent2 = std::chrono::steady_clock::now();
+    client_.async_call(p::ReadStateRequest{}, timing_.request_timeout, [this, gen, sent2](std::error_code ec2,
+                                                                                           p::StateReply st) {
+      count_reply(ec2, std::chrono::steady_clock::now() - sent2);
       if (gen != generation_ || stopped_) return;
       if (ec2) {
         client_.close();
@@ -108,8 +112,10 @@ void StationLink::on_connected() {
         pump();
       };
       if (st.state != p::StationState::kInit) return finish(st);
+      const auto sent3 = std::chrono::steady_clock::now();
       client_.async_call(p::SetStateRequest{p::StationState::kSafe}, timing_.request_timeout,
-                         [this, gen, st, finish](std::error_code ec3, p::TransitionReply tr) mutable {
+                         [this, gen, st, finish, sent3](std::error_code ec3, p::TransitionReply tr) mutable {
+                           count_reply(ec3, std::chrono::steady_clock::now() - sent3);
                            if (gen != generation_ || stopped_) return;
                            if (is_link_failure(ec3)) {
                              client_.close();
@@ -142,6 +148,21 @@ void StationLink::fail(std::error_code ec) {
   status_ = Status::kDown;
   if (on_down_) on_down_(ec);
   retry_later();
+}
+
+std::uint64_t StationLink::frames_received() const noexcept {
+  return replies_ + client_.telemetry_received() + client_.stale_replies() + client_.unknown_replies();
+}
+
+void StationLink::count_reply(std::error_code ec, std::chrono::steady_clock::duration elapsed) {
+  if (ec == station::ClientError::kNotConnected || ec == station::ClientError::kRequestInProgress) return;
+  ++frames_sent_;
+  // A reply frame arrived: a response, a station refusal, or a payload that did not decode.
+  const bool replied = !ec || ec.category() == p::exception_category() || ec == station::ClientError::kBadReply;
+  if (!replied) return;
+  ++replies_;
+  if (ec == station::ClientError::kBadReply) ++bad_replies_;
+  if (on_round_trip_) on_round_trip_(elapsed);
 }
 
 void StationLink::pump() {

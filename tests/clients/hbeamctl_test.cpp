@@ -83,6 +83,7 @@ class HbeamctlTest : public ::testing::Test {
     c.time_scale = 50.0;
     c.status_port = 0;
     c.twin_port = 0;
+    c.web_port = 0;
     c.db = dir_.file("record.db");
     c.token_file = dir_.file("token");
     daemon_ = std::make_unique<Daemon>(c, false);

@@ -7,6 +7,8 @@ hbeam_add_test(test_daemon
     daemon_integration_test.cpp
     hbeamd_process_test.cpp
     twin_server_test.cpp
+    web_server_test.cpp
+    web_daemon_test.cpp
     station_fault_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)

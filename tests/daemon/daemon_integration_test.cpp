@@ -29,6 +29,7 @@ DaemonConfig test_config(const TempDir& dir) {
   c.time_scale = 50.0;
   c.status_port = 0;
   c.twin_port = 0;
+  c.web_port = 0;
   c.db = dir.file("record.db");
   c.token_file = dir.file("token");
   c.max_line = 1024;

@@ -98,7 +98,7 @@ class Process {
 };
 
 std::vector<std::string> args_for(const TempDir& dir) {
-  return {"--emulate", "--time-scale", "50", "--status-port", "0", "--twin-port", "0",
+  return {"--emulate", "--time-scale", "50", "--status-port", "0", "--twin-port", "0", "--web-port", "0",
           "--db", dir.file("record.db"), "--token-file", dir.file("token")};
 }
 

@@ -87,6 +87,7 @@ DaemonConfig base_config(const TempDir& dir) {
   c.time_scale = kTimeScale;
   c.status_port = 0;
   c.twin_port = 0;
+  c.web_port = 0;
   c.db = dir.file("record.db");
   c.token_file = dir.file("token");
   c.backoff_min = 50ms;

@@ -7,6 +7,7 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -15,6 +16,7 @@
 
 #include "hbeam/daemon/daemon_config.hpp"
 #include "hbeam/daemon/production_record.hpp"
+#include "hbeam/daemon/prometheus.hpp"
 #include "hbeam/policy/model_file.hpp"
 #include "hbeam/sim/cell_rules.hpp"
 #include "hbeam/sim/controller.hpp"
@@ -76,9 +78,10 @@ class Cell {
   /// Clears a latched fault (stations' faults too); the job stays paused until resume.
   [[nodiscard]] CommandReply reset();
 
-  /// The status object: mode, fault, job progress and ETA, robots, latency.
+  /// The status object: mode, fault, job progress and ETA (with each plate's y, side and status), robots,
+  /// latency, and the cell's beam_length (m) and dt (s) for drawing.
   [[nodiscard]] nlohmann::json status() const;
-  /// Counters of the loop and the links.
+  /// Counters of the loop and the links (with frames sent, received and rejected by reason), faults by kind.
   [[nodiscard]] nlohmann::json metrics() const;
   /// The newest jobs of the record.
   [[nodiscard]] nlohmann::json history(int limit);
@@ -109,6 +112,10 @@ class Cell {
   };
   /// Called after every step that decided and dispatched (benchmarks); set before start().
   void set_step_observer(std::function<void(const StepTiming&)> observer) { step_observer_ = std::move(observer); }
+  /// The timing of the last step that decided and dispatched (zeros before the first).
+  [[nodiscard]] StepTiming last_step() const noexcept { return last_step_; }
+  /// Latency histograms of every step and station request since start (for /metrics).
+  [[nodiscard]] const prometheus::CellHistograms& histograms() const noexcept { return histograms_; }
   /// Control steps run (cell time = steps * dt).
   [[nodiscard]] std::uint64_t loop_steps() const noexcept { return loop_steps_; }
 
@@ -204,6 +211,9 @@ class Cell {
   std::vector<std::uint32_t> step_latency_us_;  // ring
   std::size_t step_latency_next_ = 0;
   std::uint32_t last_read_us_ = 0;
+  StepTiming last_step_{};
+  prometheus::CellHistograms histograms_;
+  std::map<std::string, std::uint64_t, std::less<>> faults_by_kind_;
   std::function<void(const StepTiming&)> step_observer_;
 };
 

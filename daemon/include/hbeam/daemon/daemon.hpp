@@ -1,6 +1,7 @@
 #pragma once
 /// @file hbeamd as a library: the io_context, the emulated stations (with --emulate), the cell, the
-/// production record, the status server, the twin stream server, signals and systemd notifications.
+/// production record, the status server, the twin stream server, the web server (page, /ws, /metrics,
+/// /healthz), signals and systemd notifications.
 
 #include "hbeam/station/detail/asio.hpp"  // first: see there
 
@@ -24,6 +25,7 @@ class Cell;
 class ProductionRecord;
 class StatusServer;
 class TwinServer;
+class WebServer;
 
 /// The daemon. Construct (binds every port, opens the record; throws on a configuration error),
 /// then run() on one thread; request_stop() or SIGTERM/SIGINT ends it.
@@ -44,6 +46,8 @@ class Daemon {
   [[nodiscard]] std::uint16_t status_port() const noexcept { return status_port_; }
   /// The bound twin stream port.
   [[nodiscard]] std::uint16_t twin_port() const noexcept { return twin_port_; }
+  /// The bound web port (page, /ws, /status, /metrics, /healthz).
+  [[nodiscard]] std::uint16_t web_port() const noexcept { return web_port_; }
   /// The control token.
   [[nodiscard]] const std::string& token() const noexcept { return token_; }
   /// The configuration in use.
@@ -66,12 +70,14 @@ class Daemon {
   std::unique_ptr<Cell> cell_;
   std::unique_ptr<StatusServer> status_;
   std::unique_ptr<TwinServer> twin_;
+  std::unique_ptr<WebServer> web_;
   std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
   boost::asio::signal_set signals_;
   boost::asio::steady_timer watchdog_timer_;
   std::uint64_t watchdog_usec_ = 0;
   std::uint16_t status_port_ = 0;
   std::uint16_t twin_port_ = 0;
+  std::uint16_t web_port_ = 0;
   std::atomic<bool> stop_requested_{false};
   bool shutting_down_ = false;
 };

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "hbeam/protocol/codes.hpp"
 #include "hbeam/sim/cell_params.hpp"
@@ -37,7 +38,7 @@ struct DaemonConfig {
   bool emulate = false;                 ///< run five emulated stations in-process on loopback
   double time_scale = 1.0;              ///< station seconds per wall second (the stations' too)
   std::string model;                    ///< model file; empty: the planner
-  std::string bind = "127.0.0.1";       ///< address of the status and twin servers
+  std::string bind = "127.0.0.1";       ///< address of the status, twin and web servers
   std::uint16_t status_port = 7400;     ///< status/control JSON lines; 0 = ephemeral
   std::uint16_t twin_port = 7401;       ///< twin stream; 0 = ephemeral
   std::string db = "hbeam.db";          ///< SQLite production record
@@ -54,6 +55,13 @@ struct DaemonConfig {
   std::size_t max_clients = 64;         ///< status clients at once
   double telemetry_hz = 50.0;           ///< twin telemetry per second of cell (scaled) time, (0, 1000]
   std::size_t twin_max_clients = 128;   ///< twin clients at once
+  std::uint16_t web_port = 7402;        ///< web page, /ws, /metrics, /healthz (HTTP); 0 = ephemeral
+  /// The page's static files. Empty (the default), or a directory that does not exist (logged), means
+  /// default_web_root(). The installed hbeamd.json names PREFIX/share/hbeam/web.
+  std::string web_root;
+  /// Origins besides the page's own allowed to open /ws ("http://host:port", exact, case-insensitive).
+  std::vector<std::string> web_allowed_origins;
+  std::size_t web_max_clients = 64;     ///< WebSocket clients at once
 
   /// The defaults: G at 127.0.0.1:7500, W1..W4 at 7501..7504.
   DaemonConfig();
@@ -69,6 +77,12 @@ struct DaemonConfig {
   /// The configuration as JSON (every key).
   [[nodiscard]] nlohmann::json to_json() const;
 };
+
+/// The web root used when DaemonConfig::web_root is empty or missing: ../share/hbeam/web beside the
+/// running executable when it holds index.html (an installed hbeamd, any prefix), else the source
+/// tree's web/ (HBEAM_SOURCE_WEB_DIR, compiled in: hbeamd run from a build tree), else empty (the page
+/// is 404; /ws, /status, /metrics and /healthz still work).
+[[nodiscard]] std::string default_web_root();
 
 /// What the command line asked for beyond the configuration.
 struct CommandLine {

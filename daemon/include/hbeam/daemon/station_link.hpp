@@ -54,13 +54,21 @@ class StationLink {
   /// Stops reconnecting and closes; queued requests complete with kNotConnected.
   void stop();
 
+  /// Receives the wall time of every queued request the station answered (sent to reply; not called
+  /// for timeouts or requests that found the link down). Runs on the io_context's thread.
+  using RoundTripObserver = std::function<void(std::chrono::steady_clock::duration)>;
+  /// Sets the round-trip observer (set before start()).
+  void set_round_trip_observer(RoundTripObserver observer) { on_round_trip_ = std::move(observer); }
+
   /// Queues a request; the handler gets the reply or an error. Requests run one at a time in order.
   template <class Request>
   void call(const Request& req, std::function<void(std::error_code, typename Request::Reply)> handler) {
     queue_.push_back([this, req, h = std::move(handler)]() mutable {
+      const auto sent = std::chrono::steady_clock::now();
       client_.async_call(req, timing_.request_timeout,
-                         [this, h = std::move(h)](std::error_code ec, typename Request::Reply reply) {
+                         [this, sent, h = std::move(h)](std::error_code ec, typename Request::Reply reply) {
                            busy_ = false;
+                           count_reply(ec, std::chrono::steady_clock::now() - sent);
                            if (is_link_failure(ec)) fail(ec);
                            h(ec, reply);
                            pump();
@@ -81,6 +89,16 @@ class StationLink {
   [[nodiscard]] std::uint64_t connects() const noexcept { return connects_; }
   /// Times an up link failed.
   [[nodiscard]] std::uint64_t failures() const noexcept { return failures_; }
+  /// Request frames written to the station (queued requests and the bring-up's).
+  [[nodiscard]] std::uint64_t frames_sent() const noexcept { return frames_sent_; }
+  /// Frames received from the station: replies (refusals included) and telemetry events.
+  [[nodiscard]] std::uint64_t frames_received() const noexcept;
+  /// Replies dropped because their transaction id was stale (answers to abandoned requests).
+  [[nodiscard]] std::uint64_t stale_replies() const noexcept { return client_.stale_replies(); }
+  /// Replies dropped because their transaction id or function was unknown.
+  [[nodiscard]] std::uint64_t unknown_replies() const noexcept { return client_.unknown_replies(); }
+  /// Framing errors in the station's byte stream, plus replies whose payload did not decode.
+  [[nodiscard]] std::uint64_t bad_frames() const noexcept { return client_.decode_errors() + bad_replies_; }
   /// The endpoint.
   [[nodiscard]] const boost::asio::ip::tcp::endpoint& endpoint() const noexcept { return endpoint_; }
 
@@ -90,6 +108,7 @@ class StationLink {
   void retry_later();
   void fail(std::error_code ec);
   void pump();
+  void count_reply(std::error_code ec, std::chrono::steady_clock::duration elapsed);
 
   station::StationClient client_;
   boost::asio::steady_timer retry_timer_;
@@ -108,6 +127,10 @@ class StationLink {
   DownHandler on_down_;
   std::uint64_t connects_ = 0;
   std::uint64_t failures_ = 0;
+  std::uint64_t frames_sent_ = 0;
+  std::uint64_t replies_ = 0;      // reply frames matched to a request
+  std::uint64_t bad_replies_ = 0;  // of which the payload did not decode
+  RoundTripObserver on_round_trip_;
 };
 
 }  // namespace hbeam::daemon
