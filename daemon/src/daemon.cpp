@@ -73,8 +73,8 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   so.write_timeout = config_.client_write_timeout;
   const tcp::endpoint status_ep(parse_address(config_.bind, "bind"), config_.status_port);
   try {
-    status_ = std::make_unique<StatusServer>(io_, status_ep, so, [this](std::string_view line) {
-      nlohmann::json reply = handle_control_request(*cell_, token_, line);
+    status_ = std::make_unique<StatusServer>(io_, status_ep, so, [this](std::string_view line, const std::string& peer) {
+      nlohmann::json reply = handle_control_request(*cell_, token_, line, peer);
       // The twin and web servers' counters join the cell's metrics.
       if (twin_ && line.find("metrics") != std::string_view::npos && reply.value("ok", false) &&
           reply["result"].is_object() && reply["result"].contains("loop_steps")) {

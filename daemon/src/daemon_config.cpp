@@ -360,12 +360,23 @@ std::string load_or_create_token(const std::string& path) {
   }
   if (errno != EEXIST)
     throw ConfigError("token_file: cannot create '" + path + "': " + std::strerror(errno));
+  // Anyone who can read the token can move the robots: refuse a file others can read.
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0)
+    throw ConfigError("token_file: cannot stat '" + path + "': " + std::strerror(errno));
+  if ((st.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
+    char mode[8];
+    std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
+    throw ConfigError("token_file: '" + path + "' is accessible to group or others (mode " + mode +
+                      "); chmod 600 it");
+  }
   std::ifstream in(path);
   if (!in) throw ConfigError("token_file: cannot read '" + path + "'");
   std::string token;
   std::getline(in, token);
   while (!token.empty() && (token.back() == '\r' || token.back() == ' ')) token.pop_back();
   if (token.empty()) throw ConfigError("token_file: '" + path + "' is empty");
+  if (token.size() < 16) throw ConfigError("token_file: the token in '" + path + "' is shorter than 16 characters");
   return token;
 }
 

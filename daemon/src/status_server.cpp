@@ -40,10 +40,18 @@ struct StatusServer::Core : std::enable_shared_from_this<StatusServer::Core> {
 
 namespace {
 
+std::string peer_of(const tcp::socket& socket) {
+  boost::system::error_code ec;
+  const tcp::endpoint ep = socket.remote_endpoint(ec);
+  if (ec) return "unknown peer";
+  return ep.address().to_string() + ":" + std::to_string(ep.port());
+}
+
 class Session : public std::enable_shared_from_this<Session> {
  public:
   Session(tcp::socket socket, std::shared_ptr<StatusServer::Core> core)
-      : socket_(std::move(socket)),
+      : peer_(peer_of(socket)),
+        socket_(std::move(socket)),
         idle_timer_(socket_.get_executor()),
         write_timer_(socket_.get_executor()),
         core_(std::move(core)) {}
@@ -115,7 +123,7 @@ class Session : public std::enable_shared_from_this<Session> {
       if (!line_.empty() && line_.back() == '\r') line_.pop_back();
       if (line_.empty()) continue;
       ++core->requests;
-      json reply = core->handler(line_);
+      json reply = core->handler(line_, peer_);
       line_.clear();
       send(reply);
     }
@@ -157,6 +165,7 @@ class Session : public std::enable_shared_from_this<Session> {
                       });
   }
 
+  std::string peer_;  // "address:port", for the control log
   tcp::socket socket_;
   asio::steady_timer idle_timer_;
   asio::steady_timer write_timer_;
@@ -221,6 +230,10 @@ json to_reply(const CommandReply& r) {
   return {{"ok", true}, {"result", r.result}};
 }
 
+bool changes_cell(const std::string& cmd) {
+  return cmd == "job.start" || cmd == "job.pause" || cmd == "job.resume" || cmd == "estop" || cmd == "reset";
+}
+
 bool token_matches(const std::string& expected, const json& request) {
   const auto it = request.find("token");
   if (it == request.end() || !it->is_string()) return false;
@@ -260,15 +273,7 @@ json start_job(Cell& cell, const json& req, const sim::CellParams& params) {
   }
 }
 
-}  // namespace
-
-json handle_control_request(Cell& cell, const std::string& token, std::string_view line) {
-  const json req = json::parse(line, nullptr, false);
-  if (req.is_discarded()) return error_reply("malformed JSON");
-  if (!req.is_object()) return error_reply("a request is a JSON object");
-  const auto cmd_it = req.find("cmd");
-  if (cmd_it == req.end() || !cmd_it->is_string()) return error_reply("missing \"cmd\"");
-  const std::string& cmd = cmd_it->get_ref<const std::string&>();
+json answer_control_request(Cell& cell, const std::string& token, const json& req, const std::string& cmd) {
   try {
     if (cmd == "status") return {{"ok", true}, {"result", cell.status()}};
     if (cmd == "metrics") return {{"ok", true}, {"result", cell.metrics()}};
@@ -280,9 +285,7 @@ json handle_control_request(Cell& cell, const std::string& token, std::string_vi
       }
       return {{"ok", true}, {"result", {{"jobs", cell.history(limit)}}}};
     }
-    const bool changes = cmd == "job.start" || cmd == "job.pause" || cmd == "job.resume" || cmd == "estop" ||
-                         cmd == "reset";
-    if (!changes) return error_reply("unknown command '" + cmd + "'");
+    if (!changes_cell(cmd)) return error_reply("unknown command '" + cmd + "'");
     if (!token_matches(token, req)) return error_reply("missing or wrong token");
     if (cmd == "job.start") return start_job(cell, req, cell.params());
     if (cmd == "job.pause") return to_reply(cell.pause());
@@ -301,6 +304,25 @@ json handle_control_request(Cell& cell, const std::string& token, std::string_vi
     // Only a bug gets here (e.g. a JSON type error); the connection and the cell stay usable.
     return error_reply(std::string("internal error: ") + e.what());
   }
+}
+
+}  // namespace
+
+json handle_control_request(Cell& cell, const std::string& token, std::string_view line, const std::string& peer) {
+  const json req = json::parse(line, nullptr, false);
+  if (req.is_discarded()) return error_reply("malformed JSON");
+  if (!req.is_object()) return error_reply("a request is a JSON object");
+  const auto cmd_it = req.find("cmd");
+  if (cmd_it == req.end() || !cmd_it->is_string()) return error_reply("missing \"cmd\"");
+  const std::string& cmd = cmd_it->get_ref<const std::string&>();
+  json reply = answer_control_request(cell, token, req, cmd);
+  if (changes_cell(cmd)) {
+    if (reply.value("ok", false))
+      spdlog::info("control: {} from {}: ok", cmd, peer);
+    else
+      spdlog::warn("control: {} from {}: refused: {}", cmd, peer, reply.value("error", std::string()));
+  }
+  return reply;
 }
 
 }  // namespace hbeam::daemon

@@ -102,9 +102,20 @@ TEST(DaemonConfig, TokenFileIsCreatedPrivateAndThenReused) {
   ASSERT_EQ(::stat(path.c_str(), &st), 0);
   EXPECT_EQ(st.st_mode & 0777, 0600U);
   EXPECT_EQ(load_or_create_token(path), first);
-  std::ofstream(dir.file("mine")) << "s3cret\n";
-  EXPECT_EQ(load_or_create_token(dir.file("mine")), "s3cret");
+  std::ofstream(dir.file("mine")) << "s3cret-s3cret-s3cret\n";
+  ASSERT_EQ(::chmod(dir.file("mine").c_str(), 0600), 0);
+  EXPECT_EQ(load_or_create_token(dir.file("mine")), "s3cret-s3cret-s3cret");
+  // Readable by others: refused with the mode named, whatever the token.
+  ASSERT_EQ(::chmod(dir.file("mine").c_str(), 0644), 0);
+  EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("mine")); }).find("mode 0644"), std::string::npos);
+  ASSERT_EQ(::chmod(dir.file("mine").c_str(), 0640), 0);
+  EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("mine")); }).find("chmod 600"), std::string::npos);
+  std::ofstream(dir.file("short")) << "s3cret\n";
+  ASSERT_EQ(::chmod(dir.file("short").c_str(), 0600), 0);
+  EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("short")); }).find("shorter than 16"),
+            std::string::npos);
   std::ofstream(dir.file("empty")) << "";
+  ASSERT_EQ(::chmod(dir.file("empty").c_str(), 0600), 0);
   EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("empty")); }).find("empty"), std::string::npos);
   EXPECT_NE(error_of([&] { (void)load_or_create_token(dir.file("no/such/dir/token")); }).find("token_file"),
             std::string::npos);

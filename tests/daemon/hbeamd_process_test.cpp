@@ -117,6 +117,8 @@ TEST(HbeamdProcess, SigtermShutsDownCleanly) {
   LineClient c;
   ASSERT_TRUE(c.connect(*port));
   ASSERT_TRUE(wait_status(c, [](const json& s) { return s["robots"][0]["state"] == "OPERATIONAL"; }, 20s));
+  auto refused = c.request({{"cmd", "job.pause"}, {"token", "not-the-token"}});
+  ASSERT_TRUE(refused && !(*refused)["ok"].get<bool>());
   auto r = c.request({{"cmd", "job.start"}, {"count", 4}, {"seed", 2}, {"token", read_token(dir)}});
   ASSERT_TRUE(r && (*r)["ok"].get<bool>());
   p.signal(SIGTERM);
@@ -124,6 +126,10 @@ TEST(HbeamdProcess, SigtermShutsDownCleanly) {
   ASSERT_TRUE(code) << p.log();
   EXPECT_EQ(*code, 0) << p.log();
   EXPECT_NE(p.log().find("hbeamd: stopped"), std::string::npos);
+  // Every cell-changing command is logged with its peer, refusals too.
+  EXPECT_NE(p.log().find("control: job.pause from 127.0.0.1:"), std::string::npos) << p.log();
+  EXPECT_NE(p.log().find("refused: missing or wrong token"), std::string::npos) << p.log();
+  EXPECT_NE(p.log().find("control: job.start from 127.0.0.1:"), std::string::npos) << p.log();
   // The record is readable and the job is still there to resume.
   EXPECT_EQ(query(dir.file("record.db"), "SELECT status FROM jobs")[0][0], "running");
 }

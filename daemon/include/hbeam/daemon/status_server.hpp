@@ -18,8 +18,8 @@ namespace hbeam::daemon {
 
 class Cell;
 
-/// Answers one request line (without its newline) with one reply object.
-using LineHandler = std::function<nlohmann::json(std::string_view line)>;
+/// Answers one request line (without its newline) from peer ("address:port") with one reply object.
+using LineHandler = std::function<nlohmann::json(std::string_view line, const std::string& peer)>;
 
 /// A JSON-lines server on a caller's io_context (single-threaded use).
 class StatusServer {
@@ -59,6 +59,8 @@ class StatusServer {
 
 /// Answers one control request for cell: parses the JSON object, checks "cmd" and, for commands that
 /// change the cell, "token"; never throws. Replies {"ok": true, ...result} or {"ok": false, "error": ...}.
-[[nodiscard]] nlohmann::json handle_control_request(Cell& cell, const std::string& token, std::string_view line);
+/// Every command that changes the cell is logged with peer and its outcome (refusals too).
+[[nodiscard]] nlohmann::json handle_control_request(Cell& cell, const std::string& token, std::string_view line,
+                                                   const std::string& peer = "local");
 
 }  // namespace hbeam::daemon
