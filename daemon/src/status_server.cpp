@@ -2,6 +2,8 @@
 
 #include <spdlog/spdlog.h>
 
+#include "hbeam/daemon/line_framer.hpp"
+
 #include <deque>
 #include <set>
 
@@ -54,7 +56,8 @@ class Session : public std::enable_shared_from_this<Session> {
         socket_(std::move(socket)),
         idle_timer_(socket_.get_executor()),
         write_timer_(socket_.get_executor()),
-        core_(std::move(core)) {}
+        core_(core),
+        framer_(core->options.max_line) {}
 
   void start() {
     arm_idle();
@@ -101,31 +104,16 @@ class Session : public std::enable_shared_from_this<Session> {
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    while (!data.empty() && !closed_) {
-      const auto nl = data.find('\n');
-      const std::string_view part = data.substr(0, nl);
-      if (!discarding_) {
-        if (line_.size() + part.size() > core->options.max_line) {
-          discarding_ = true;  // skip to the end of this line, then answer once
-          line_.clear();
-        } else {
-          line_.append(part);
-        }
-      }
-      if (nl == std::string_view::npos) return;
-      data.remove_prefix(nl + 1);
-      if (discarding_) {
-        discarding_ = false;
-        send(json{{"ok", false}, {"error", "line too long (max " + std::to_string(core->options.max_line) +
-                                               " bytes)"}});
+    while (!closed_) {
+      const LineFramer::Result r = framer_.next(data);
+      if (r == LineFramer::Result::kNeedMore) return;
+      if (r == LineFramer::Result::kTooLong) {
+        send(json{{"ok", false}, {"error", "line too long (max " + std::to_string(framer_.max_line()) + " bytes)"}});
         continue;
       }
-      if (!line_.empty() && line_.back() == '\r') line_.pop_back();
-      if (line_.empty()) continue;
+      if (framer_.line().empty()) continue;
       ++core->requests;
-      json reply = core->handler(line_, peer_);
-      line_.clear();
-      send(reply);
+      send(core->handler(framer_.line(), peer_));
     }
   }
 
@@ -171,8 +159,7 @@ class Session : public std::enable_shared_from_this<Session> {
   asio::steady_timer write_timer_;
   std::weak_ptr<StatusServer::Core> core_;
   std::array<char, 4096> rx_{};
-  std::string line_;
-  bool discarding_ = false;
+  LineFramer framer_;
   std::deque<std::string> out_;
   std::size_t queued_bytes_ = 0;
   bool writing_ = false;

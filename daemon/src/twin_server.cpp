@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/line_framer.hpp"
 
 namespace hbeam::daemon {
 
@@ -68,7 +69,11 @@ namespace {
 class TwinSession : public std::enable_shared_from_this<TwinSession> {
  public:
   TwinSession(tcp::socket socket, std::shared_ptr<TwinServer::Core> core, std::uint64_t id)
-      : socket_(std::move(socket)), write_timer_(socket_.get_executor()), core_(std::move(core)), id_(id) {
+      : socket_(std::move(socket)),
+        write_timer_(socket_.get_executor()),
+        core_(core),
+        id_(id),
+        framer_(core->options.max_line) {
     boost::system::error_code ec;
     const auto ep = socket_.remote_endpoint(ec);
     peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
@@ -149,29 +154,15 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    while (!data.empty() && !closed_) {
-      const auto nl = data.find('\n');
-      const std::string_view part = data.substr(0, nl);
-      if (!discarding_) {
-        if (line_.size() + part.size() > core->options.max_line) {
-          discarding_ = true;  // skip to the end of this line, then answer once
-          line_.clear();
-        } else {
-          line_.append(part);
-        }
-      }
-      if (nl == std::string_view::npos) return;
-      data.remove_prefix(nl + 1);
-      if (discarding_) {
-        discarding_ = false;
+    while (!closed_) {
+      const LineFramer::Result r = framer_.next(data);
+      if (r == LineFramer::Result::kNeedMore) return;
+      if (r == LineFramer::Result::kTooLong) {
         ++core->counters.errors;
-        push_event(make_message(error_line("line too long (max " + std::to_string(core->options.max_line) +
-                                           " bytes)")));
+        push_event(make_message(error_line("line too long (max " + std::to_string(framer_.max_line()) + " bytes)")));
         continue;
       }
-      if (!line_.empty() && line_.back() == '\r') line_.pop_back();
-      if (!line_.empty()) handle(*core, line_);
-      line_.clear();
+      if (!framer_.line().empty()) handle(*core, framer_.line());
     }
   }
 
@@ -259,8 +250,7 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   std::uint64_t id_;
   std::string peer_;
   std::array<char, 4096> rx_{};
-  std::string line_;
-  bool discarding_ = false;
+  LineFramer framer_;
   std::deque<Message> events_;  // bounded by max_queued_events
   Message telemetry_;           // the newest telemetry not yet written
   std::vector<Message> inflight_;

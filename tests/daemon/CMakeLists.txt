@@ -10,6 +10,7 @@ hbeam_add_test(test_daemon
     web_server_test.cpp
     web_daemon_test.cpp
     station_fault_test.cpp
+    line_framer_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)
 target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>")
