@@ -441,7 +441,7 @@ void Cell::dispatch(const std::array<std::optional<double>, sim::kAgentCount>& t
       const double speed = i == sim::kGripper ? config_.cell.gripper_speed : config_.cell.welder_speed;
       ++moves_sent_;
       links_[i]->call(p::MoveBaseRequest{*targets[i], speed}, [this, i](std::error_code ec, p::MoveBaseReply) {
-        if (ec && !is_link_failure(ec)) {
+        if (ec && !is_link_failure(ec) && ec != std::errc::operation_canceled) {
           ++refused_commands_;
           spdlog::debug("{}: move refused: {}", config_.stations[i].name, ec.message());
         }
@@ -463,7 +463,7 @@ void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t p
                         Slot& sl = gripper_slot ? job_->g_slot : job_->w_slot;
                         if (sl != Slot::kSent) return;
                         if (ec) {
-                          ++refused_commands_;
+                          if (ec != std::errc::operation_canceled) ++refused_commands_;
                           spdlog::debug("{}: {} refused: {}", config_.stations[agent].name, p::to_string(kind),
                                         ec.message());
                           sl = Slot::kIdle;  // try again next step
@@ -477,15 +477,15 @@ void Cell::complete_plate() {
   ActiveJob& j = *job_;
   const int plate = j.coop_plate;
   // Committed before it is reported anywhere.
-  if (auto ec = record_.finish_plate(j.id, plate, j.step)) {
+  const std::string wname = config_.stations[static_cast<std::size_t>(j.coop_welder)].name;
+  if (auto ec = record_.finish_plate_with_event(j.id, plate, j.step,
+                                                json{{"welder", wname}, {"step", j.step}}.dump())) {
     latch_fault("record", "cannot record plate " + std::to_string(plate) + " done: " + ec.message());
     return;
   }
   j.plates[static_cast<std::size_t>(plate)] = sim::PlateStatus::kDone;
   ++j.plates_done;
   ++plates_completed_;
-  const std::string wname = config_.stations[static_cast<std::size_t>(j.coop_welder)].name;
-  (void)record_.add_event(j.id, "plate.done", plate, json{{"welder", wname}, {"step", j.step}}.dump());
   spdlog::info("job {}: plate {} done by G and {} at step {} ({}/{})", j.id, plate, wname, j.step, j.plates_done,
                j.job.size());
   emit({{"event", "plate.done"}, {"job", j.id}, {"plate", plate}, {"welder", wname}, {"step", j.step},
@@ -673,6 +673,7 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
 
 void Cell::stop_all(bool to_safe) {
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    links_[i]->cancel_queued_motion();  // a move queued this step must not follow the stop
     if (!links_[i]->up()) continue;
     links_[i]->call(p::StopRequest{}, [](std::error_code, p::Ack) {});
     if (to_safe && live_[i].state != p::StationState::kFault)
@@ -826,6 +827,7 @@ json Cell::metrics() const {
                      {"connects", l->connects()},
                      {"failures", l->failures()},
                      {"frames_sent", l->frames_sent()},
+                     {"motion_cancelled", l->motion_cancelled()},
                      {"frames_received", l->frames_received()},
                      {"frames_rejected",
                       {{"stale", l->stale_replies()}, {"unknown", l->unknown_replies()}, {"malformed", l->bad_frames()}}}});

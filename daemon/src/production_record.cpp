@@ -238,6 +238,18 @@ std::error_code ProductionRecord::finish_plate(std::int64_t job, int index, int 
   return sqlite3_changes(db_) == 1 ? std::error_code{} : std::make_error_code(std::errc::invalid_argument);
 }
 
+std::error_code ProductionRecord::finish_plate_with_event(std::int64_t job, int index, int step,
+                                                          const std::string& detail) {
+  if (auto ec = exec("BEGIN IMMEDIATE")) return ec;
+  std::error_code ec = finish_plate(job, index, step);
+  if (!ec) ec = add_event(job, "plate.done", index, detail);
+  if (ec) {
+    (void)exec("ROLLBACK");
+    return ec;
+  }
+  return exec("COMMIT");
+}
+
 std::error_code ProductionRecord::revert_plate(std::int64_t job, int index) {
   Statement s(db_, "UPDATE plates SET status='pending' WHERE job_id=? AND idx=? AND status='in_progress'");
   s.bind(1, job).bind(2, std::int64_t{index});

@@ -76,6 +76,10 @@ class ProductionRecord {
                                             const std::string& welder, int step);
   /// Marks a plate done; committed when this returns {}.
   [[nodiscard]] std::error_code finish_plate(std::int64_t job, int index, int step);
+  /// finish_plate and its "plate.done" event (detail as JSON text) in one transaction: a crash
+  /// leaves both or neither.
+  [[nodiscard]] std::error_code finish_plate_with_event(std::int64_t job, int index, int step,
+                                                        const std::string& detail);
   /// Puts an in-progress plate back to pending (its programs were lost).
   [[nodiscard]] std::error_code revert_plate(std::int64_t job, int index);
   /// Closes a job with status "done" or "failed" and its makespan.

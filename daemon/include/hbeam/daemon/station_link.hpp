@@ -11,6 +11,7 @@
 #include <memory>
 #include <string>
 #include <system_error>
+#include <type_traits>
 
 #include "hbeam/protocol/messages.hpp"
 
@@ -63,7 +64,19 @@ class StationLink {
   /// Queues a request; the handler gets the reply or an error. Requests run one at a time in order.
   template <class Request>
   void call(const Request& req, std::function<void(std::error_code, typename Request::Reply)> handler) {
-    queue_.push_back([this, req, h = std::move(handler)]() mutable {
+    constexpr bool kMotion = std::is_same_v<Request, protocol::MoveBaseRequest> ||
+                             std::is_same_v<Request, protocol::RunProgramRequest>;
+    queue_.push_back([this, req, fence = motion_fence_, h = std::move(handler)]() mutable {
+      if (kMotion && fence != motion_fence_) {
+        // Queued before a fault latched: never written. The handler runs after this op returns.
+        ++motion_cancelled_;
+        busy_ = false;
+        boost::asio::post(retry_timer_.get_executor(), [this, h = std::move(h)]() mutable {
+          h(std::make_error_code(std::errc::operation_canceled), typename Request::Reply{});
+          pump();
+        });
+        return;
+      }
       const auto sent = std::chrono::steady_clock::now();
       client_.async_call(req, timing_.request_timeout,
                          [this, sent, h = std::move(h)](std::error_code ec, typename Request::Reply reply) {
@@ -76,6 +89,12 @@ class StationLink {
     });
     pump();
   }
+
+  /// Cancels the motion requests (base moves, teach programs) queued and not yet written: they
+  /// complete with operation_canceled and never reach the station. A latched fault calls it first.
+  void cancel_queued_motion() noexcept { ++motion_fence_; }
+  /// Motion requests cancelled by cancel_queued_motion().
+  [[nodiscard]] std::uint64_t motion_cancelled() const noexcept { return motion_cancelled_; }
 
   /// Link status.
   [[nodiscard]] Status status() const noexcept { return status_; }
@@ -123,6 +142,8 @@ class StationLink {
   std::uint64_t generation_ = 0;  // bumps on every failure, so stale bring-up steps stop
   std::chrono::milliseconds backoff_;
   std::deque<std::function<void()>> queue_;
+  std::uint64_t motion_fence_ = 0;      // bumped by cancel_queued_motion()
+  std::uint64_t motion_cancelled_ = 0;  // motion requests it cancelled
   UpHandler on_up_;
   DownHandler on_down_;
   std::uint64_t connects_ = 0;
