@@ -11,6 +11,7 @@
 
 #include "hbeam/sim/cell_rules.hpp"
 #include "hbeam/sim/job_generator.hpp"
+#include "running_daemon.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -36,30 +37,7 @@ DaemonConfig test_config(const TempDir& dir) {
   return c;
 }
 
-/// A daemon running on its own thread; stopped (as by SIGTERM) and joined at destruction.
-class RunningDaemon {
- public:
-  explicit RunningDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
-    thread_ = std::thread([this] { exit_code_ = daemon_->run(); });
-  }
-  ~RunningDaemon() { stop(); }
-  RunningDaemon(const RunningDaemon&) = delete;
-  RunningDaemon& operator=(const RunningDaemon&) = delete;
-  int stop() {
-    if (thread_.joinable()) {
-      daemon_->request_stop();
-      thread_.join();
-    }
-    return exit_code_;
-  }
-  Daemon& operator*() { return *daemon_; }
-  Daemon* operator->() { return daemon_.get(); }
-
- private:
-  std::unique_ptr<Daemon> daemon_;
-  std::thread thread_;
-  int exit_code_ = -1;
-};
+using test::RunningDaemon;
 
 bool idle_with_done_job(const json& s) {
   return s["state"] == "idle" && s["job"].is_null() && s["last_job"].is_object();

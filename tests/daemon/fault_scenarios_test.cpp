@@ -23,6 +23,7 @@
 #include "fault_proxy.hpp"
 #include "hbeam/protocol/codes.hpp"
 #include "hbeam/station/station_server.hpp"
+#include "running_daemon.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -92,29 +93,7 @@ class Stations {
   std::thread thread_;
 };
 
-/// A daemon on its own thread, stopped as by SIGTERM and joined at destruction.
-class RunningDaemon {
- public:
-  explicit RunningDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
-    thread_ = std::thread([this] { exit_code_ = daemon_->run(); });
-  }
-  ~RunningDaemon() { stop(); }
-  RunningDaemon(const RunningDaemon&) = delete;
-  RunningDaemon& operator=(const RunningDaemon&) = delete;
-  int stop() {
-    if (thread_.joinable()) {
-      daemon_->request_stop();
-      thread_.join();
-    }
-    return exit_code_;
-  }
-  Daemon* operator->() { return daemon_.get(); }
-
- private:
-  std::unique_ptr<Daemon> daemon_;
-  std::thread thread_;
-  int exit_code_ = -1;
-};
+using test::RunningDaemon;
 
 /// Sizes of the proxied station's traffic at one moment: what reached it and what the daemon sent.
 struct MotionSnapshot {

@@ -13,6 +13,7 @@
 #include <regex>
 #include <sstream>
 
+#include "hbeamd_process.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -25,77 +26,7 @@ using test::TempDir;
 using test::wait_status;
 using namespace std::chrono_literals;
 
-/// hbeamd as a child process writing its log to a file.
-class Process {
- public:
-  Process(const std::vector<std::string>& args, const std::string& log) : log_(log) {
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      std::FILE* f = std::freopen(log.c_str(), "w", stdout);
-      if (f == nullptr || ::dup2(::fileno(stdout), 2) < 0) ::_exit(126);
-      std::vector<char*> argv;
-      std::string exe = HBEAMD_PATH;
-      argv.push_back(exe.data());
-      std::vector<std::string> copy = args;
-      for (auto& a : copy) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      ::execv(exe.c_str(), argv.data());
-      ::_exit(127);
-    }
-  }
-  ~Process() {
-    if (pid_ > 0 && !reaped_) {
-      ::kill(pid_, SIGKILL);
-      (void)wait_exit(5s);
-    }
-  }
-  Process(const Process&) = delete;
-  Process& operator=(const Process&) = delete;
-
-  /// The status port the daemon logged, once it has.
-  [[nodiscard]] std::optional<std::uint16_t> status_port(std::chrono::seconds deadline) const {
-    const std::regex re("status on [0-9.]+:([0-9]+)");
-    const auto end = std::chrono::steady_clock::now() + deadline;
-    while (std::chrono::steady_clock::now() < end) {
-      std::ifstream in(log_);
-      std::stringstream ss;
-      ss << in.rdbuf();
-      const std::string text = ss.str();
-      std::smatch m;
-      if (std::regex_search(text, m, re)) return static_cast<std::uint16_t>(std::stoi(m[1]));
-      std::this_thread::sleep_for(20ms);
-    }
-    return std::nullopt;
-  }
-  void signal(int sig) const { ::kill(pid_, sig); }
-  /// The exit status (WEXITSTATUS, or 128 + signal), or nullopt past the deadline.
-  [[nodiscard]] std::optional<int> wait_exit(std::chrono::seconds deadline) {
-    const auto end = std::chrono::steady_clock::now() + deadline;
-    while (std::chrono::steady_clock::now() < end) {
-      int status = 0;
-      const pid_t r = ::waitpid(pid_, &status, WNOHANG);
-      if (r == pid_) {
-        reaped_ = true;
-        if (WIFEXITED(status)) return WEXITSTATUS(status);
-        if (WIFSIGNALED(status)) return 128 + WTERMSIG(status);
-        return -1;
-      }
-      std::this_thread::sleep_for(10ms);
-    }
-    return std::nullopt;
-  }
-  [[nodiscard]] std::string log() const {
-    std::ifstream in(log_);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-  }
-
- private:
-  std::string log_;
-  pid_t pid_ = -1;
-  bool reaped_ = false;
-};
+using Process = test::HbeamdProcess;
 
 std::vector<std::string> args_for(const TempDir& dir) {
   return {"--emulate", "--time-scale", "50", "--status-port", "0", "--twin-port", "0", "--web-port", "0",

@@ -11,6 +11,7 @@
 #include <thread>
 
 #include "hbeam/station/station_server.hpp"
+#include "running_daemon.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -95,29 +96,7 @@ DaemonConfig base_config(const TempDir& dir) {
   return c;
 }
 
-/// A daemon on its own thread, stopped as by SIGTERM and joined at destruction.
-class RunningDaemon {
- public:
-  explicit RunningDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
-    thread_ = std::thread([this] { exit_code_ = daemon_->run(); });
-  }
-  ~RunningDaemon() { stop(); }
-  RunningDaemon(const RunningDaemon&) = delete;
-  RunningDaemon& operator=(const RunningDaemon&) = delete;
-  int stop() {
-    if (thread_.joinable()) {
-      daemon_->request_stop();
-      thread_.join();
-    }
-    return exit_code_;
-  }
-  Daemon* operator->() { return daemon_.get(); }
-
- private:
-  std::unique_ptr<Daemon> daemon_;
-  std::thread thread_;
-  int exit_code_ = -1;
-};
+using test::RunningDaemon;
 
 bool all_operational(const json& s) {
   for (const auto& r : s["robots"])

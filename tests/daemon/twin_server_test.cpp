@@ -11,6 +11,7 @@
 #include <thread>
 
 #include "hbeam/daemon/twin_server.hpp"
+#include "running_daemon.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -37,29 +38,7 @@ DaemonConfig twin_config(const TempDir& dir) {
   return c;
 }
 
-/// A daemon on its own thread; stopped (as by SIGTERM) and joined at destruction.
-class TwinDaemon {
- public:
-  explicit TwinDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
-    thread_ = std::thread([this] { exit_code_ = daemon_->run(); });
-  }
-  ~TwinDaemon() { stop(); }
-  TwinDaemon(const TwinDaemon&) = delete;
-  TwinDaemon& operator=(const TwinDaemon&) = delete;
-  int stop() {
-    if (thread_.joinable()) {
-      daemon_->request_stop();
-      thread_.join();
-    }
-    return exit_code_;
-  }
-  Daemon* operator->() { return daemon_.get(); }
-
- private:
-  std::unique_ptr<Daemon> daemon_;
-  std::thread thread_;
-  int exit_code_ = -1;
-};
+using test::RunningDaemon;
 
 /// A twin client: reads JSON lines, sends lines; every operation has a deadline.
 class TwinClient {
@@ -166,7 +145,7 @@ json metrics(LineClient& c) {
 
 TEST(TwinServer, StreamsTelemetryAndJobEvents) {
   TempDir dir;
-  TwinDaemon d(twin_config(dir));
+  RunningDaemon d(twin_config(dir));
   ASSERT_NE(d->twin_port(), 0);
   LineClient c;
   ASSERT_TRUE(c.connect(d->status_port()));
@@ -233,7 +212,7 @@ TEST(TwinServer, AlertStopsTheCellUntilResetAndResume) {
   TempDir dir;
   DaemonConfig cfg = twin_config(dir);
   cfg.time_scale = 10.0;  // the job must still be running when the alert comes
-  TwinDaemon d(cfg);
+  RunningDaemon d(cfg);
   LineClient c;
   ASSERT_TRUE(c.connect(d->status_port()));
   ASSERT_TRUE(wait_status(c, all_operational, 20s));
@@ -336,7 +315,7 @@ TEST(TwinServer, ClientThatNeverReadsNeitherSlowsTheLoopNorGrowsMemory) {
   TempDir dir;
   DaemonConfig cfg = twin_config(dir);
   cfg.client_write_timeout = 60000ms;  // keep the silent client connected through the test
-  TwinDaemon d(cfg);
+  RunningDaemon d(cfg);
   LineClient c;
   ASSERT_TRUE(c.connect(d->status_port()));
   ASSERT_TRUE(wait_status(c, all_operational, 20s));
@@ -394,7 +373,7 @@ TEST(TwinServer, WriteDeadlineClosesAClientThatNeverReads) {
   TempDir dir;
   DaemonConfig cfg = twin_config(dir);
   cfg.client_write_timeout = 300ms;
-  TwinDaemon d(cfg);
+  RunningDaemon d(cfg);
   LineClient c;
   ASSERT_TRUE(c.connect(d->status_port()));
   SilentClient silent;
@@ -414,7 +393,7 @@ TEST(TwinServer, WriteDeadlineClosesAClientThatNeverReads) {
 
 TEST(TwinServer, BadClientLinesGetAnErrorAndHarmNothing) {
   TempDir dir;
-  TwinDaemon d(twin_config(dir));
+  RunningDaemon d(twin_config(dir));
   LineClient c;
   ASSERT_TRUE(c.connect(d->status_port()));
   TwinClient twin;

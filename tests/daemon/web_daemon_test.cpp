@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "hbeam/station/station_server.hpp"
+#include "running_daemon.hpp"
 #include "test_support.hpp"
 #include "web_test_support.hpp"
 
@@ -39,26 +40,7 @@ DaemonConfig web_config(const TempDir& dir) {
   return c;
 }
 
-/// A daemon on its own thread, stopped as by SIGTERM and joined at destruction.
-class RunningDaemon {
- public:
-  explicit RunningDaemon(const DaemonConfig& c) : daemon_(std::make_unique<Daemon>(c, false)) {
-    thread_ = std::thread([this] { daemon_->run(); });
-  }
-  ~RunningDaemon() {
-    if (thread_.joinable()) {
-      daemon_->request_stop();
-      thread_.join();
-    }
-  }
-  RunningDaemon(const RunningDaemon&) = delete;
-  RunningDaemon& operator=(const RunningDaemon&) = delete;
-  Daemon* operator->() { return daemon_.get(); }
-
- private:
-  std::unique_ptr<Daemon> daemon_;
-  std::thread thread_;
-};
+using test::RunningDaemon;
 
 /// Five stations on their own io_context and thread, like separate machines; one can be stopped.
 class Stations {
