@@ -211,6 +211,7 @@ int bench_fanout_main(int argc, char** argv) {
   cfg.time_scale = time_scale;
   cfg.status_port = 0;
   cfg.twin_port = 0;
+  cfg.web_port = 0;
   cfg.db = (dir / "record.db").string();
   cfg.db_full_sync = false;
   cfg.token_file = (dir / "token").string();

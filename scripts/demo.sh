@@ -32,7 +32,7 @@ else
 fi
 
 echo "demo: starting hbeamd --emulate at time scale $scale, state in $state"
-"$bin/hbeamd" --emulate --time-scale "$scale" --status-port 0 --twin-port 0 \
+"$bin/hbeamd" --emulate --time-scale "$scale" --status-port 0 --twin-port 0 --web-port 0 \
   --db "$state/hbeam.db" --token-file "$state/hbeam.token" "${model_args[@]}" >"$state/hbeamd.log" 2>&1 &
 pid=$!
 
@@ -46,6 +46,8 @@ for _ in $(seq 1 200); do
 done
 [ -n "$port" ] || { cat "$state/hbeamd.log" >&2; echo "demo: hbeamd did not report its port" >&2; exit 1; }
 ctl=("$bin/hbeamctl" --port "$port" --token-file "$state/hbeam.token")
+web=$(sed -n 's/.*web on [0-9.]*:\([0-9]*\).*/\1/p' "$state/hbeamd.log" | head -n 1)
+[ -n "$web" ] && echo "demo: the web twin is at http://127.0.0.1:$web/ while the job runs"
 echo "demo: hbeamd is up: status port $port; controller $(sed -n 's/.*controller \([a-z0-9_-]*\), record.*/\1/p' "$state/hbeamd.log" | head -n 1)"
 
 # The stations come up over loopback TCP and are brought to OPERATIONAL.
