@@ -12,6 +12,7 @@
 
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/daemon/line_framer.hpp"
+#include "hbeam/daemon/outbound_queue.hpp"
 
 namespace hbeam::daemon {
 
@@ -19,7 +20,7 @@ namespace asio = boost::asio;
 using asio::ip::tcp;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-using Message = std::shared_ptr<const std::string>;
+using Message = OutboundQueue::Message;
 
 namespace {
 
@@ -73,7 +74,8 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
         write_timer_(socket_.get_executor()),
         core_(core),
         id_(id),
-        framer_(core->options.max_line) {
+        framer_(core->options.max_line),
+        queue_(core->options.max_queued_events) {
     boost::system::error_code ec;
     const auto ep = socket_.remote_endpoint(ec);
     peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
@@ -88,8 +90,7 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
     socket_.shutdown(tcp::socket::shutdown_both, ignored);
     socket_.close(ignored);
     write_timer_.cancel();
-    events_.clear();
-    telemetry_.reset();
+    queue_.clear();
     if (auto core = core_.lock()) core->sessions.erase(shared_from_this());
   }
 
@@ -98,12 +99,10 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
     if (closed_) return;
     auto core = core_.lock();
     if (!core) return;
-    if (events_.size() >= core->options.max_queued_events) {
-      events_.pop_front();
+    if (queue_.push_event(std::move(m))) {
       ++events_dropped_;
       ++core->counters.events_dropped;
     }
-    events_.push_back(std::move(m));
     note_queue(*core);
     if (!writing_) write();
   }
@@ -113,11 +112,10 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
     if (closed_) return;
     auto core = core_.lock();
     if (!core) return;
-    if (telemetry_) {
+    if (queue_.push_telemetry(std::move(m))) {
       ++telemetry_dropped_;
       ++core->counters.telemetry_dropped;
     }
-    telemetry_ = std::move(m);
     note_queue(*core);
     if (!writing_) write();
   }
@@ -129,13 +127,12 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
             {"telemetry_dropped", telemetry_dropped_},
             {"events_sent", events_sent_},
             {"events_dropped", events_dropped_},
-            {"queued", events_.size() + (telemetry_ ? 1U : 0U)}};
+            {"queued", queue_.size()}};
   }
 
  private:
   void note_queue(TwinServer::Core& core) {
-    const std::size_t queued = events_.size() + (telemetry_ ? 1U : 0U);
-    core.counters.max_queued = std::max(core.counters.max_queued, queued);
+    core.counters.max_queued = std::max(core.counters.max_queued, queue_.size());
   }
 
   void read() {
@@ -204,19 +201,18 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
   void write() {
     auto core = core_.lock();
-    if (!core || closed_ || (events_.empty() && !telemetry_)) return;
+    if (!core || closed_ || queue_.empty()) return;
     writing_ = true;
     inflight_.clear();
     buffers_.clear();
     inflight_events_ = 0;
-    while (!events_.empty() && inflight_.size() < kMaxBatch) {
-      inflight_.push_back(std::move(events_.front()));
-      events_.pop_front();
+    while (queue_.events() > 0 && inflight_.size() < kMaxBatch) {
+      inflight_.push_back(queue_.pop_event());
       ++inflight_events_;
     }
-    inflight_telemetry_ = telemetry_ != nullptr;
-    if (telemetry_) inflight_.push_back(std::move(telemetry_));
-    telemetry_.reset();
+    Message telemetry = queue_.take_telemetry();
+    inflight_telemetry_ = telemetry != nullptr;
+    if (telemetry) inflight_.push_back(std::move(telemetry));
     for (const auto& m : inflight_) buffers_.emplace_back(m->data(), m->size());
     write_timer_.expires_after(core->options.write_timeout);
     write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
@@ -251,8 +247,7 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   std::string peer_;
   std::array<char, 4096> rx_{};
   LineFramer framer_;
-  std::deque<Message> events_;  // bounded by max_queued_events
-  Message telemetry_;           // the newest telemetry not yet written
+  OutboundQueue queue_;  // the slow-client rule
   std::vector<Message> inflight_;
   std::vector<asio::const_buffer> buffers_;
   std::size_t inflight_events_ = 0;

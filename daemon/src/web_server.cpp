@@ -12,6 +12,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "hbeam/daemon/outbound_queue.hpp"
 #include "hbeam/daemon/prometheus.hpp"
 
 namespace hbeam::daemon {
@@ -24,7 +25,7 @@ namespace fs = std::filesystem;
 using asio::ip::tcp;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-using Message = std::shared_ptr<const std::string>;
+using Message = OutboundQueue::Message;
 
 namespace {
 
@@ -279,7 +280,11 @@ std::string peer_of(const tcp::socket& s) {
 class WsSession : public Connection, public std::enable_shared_from_this<WsSession> {
  public:
   WsSession(beast::tcp_stream stream, std::shared_ptr<WebServer::Core> core, std::string peer)
-      : ws_(std::move(stream)), write_timer_(ws_.get_executor()), core_(std::move(core)), peer_(std::move(peer)) {}
+      : ws_(std::move(stream)),
+        write_timer_(ws_.get_executor()),
+        core_(core),
+        peer_(std::move(peer)),
+        queue_(core->options.max_queued_events) {}
 
   ~WsSession() override {
     if (auto core = core_.lock()) core->remove_connection(id_);
@@ -311,8 +316,7 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
     sock.shutdown(tcp::socket::shutdown_both, ignored);
     sock.close(ignored);
     write_timer_.cancel();
-    events_.clear();
-    telemetry_.reset();
+    queue_.clear();
     if (auto core = core_.lock()) core->sessions.erase(shared_from_this());
   }
 
@@ -320,21 +324,11 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
     if (closed_) return;
     auto core = core_.lock();
     if (!core) return;
-    if (telemetry) {
-      if (telemetry_) {
-        ++core->counters.telemetry_dropped;
-        ++core->counters.dropped;
-      }
-      telemetry_ = m;
-    } else {
-      if (events_.size() >= core->options.max_queued_events) {
-        events_.pop_front();
-        ++core->counters.events_dropped;
-        ++core->counters.dropped;
-      }
-      events_.push_back(m);
+    if (telemetry ? queue_.push_telemetry(m) : queue_.push_event(m)) {
+      ++(telemetry ? core->counters.telemetry_dropped : core->counters.events_dropped);
+      ++core->counters.dropped;
     }
-    core->counters.max_queued = std::max(core->counters.max_queued, events_.size() + (telemetry_ ? 1U : 0U));
+    core->counters.max_queued = std::max(core->counters.max_queued, queue_.size());
     if (!writing_) write();
   }
 
@@ -372,15 +366,9 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
   void write() {
     auto core = core_.lock();
     if (!core || closed_) return;
-    if (!events_.empty()) {
-      current_ = std::move(events_.front());
-      events_.pop_front();
-    } else if (telemetry_) {
-      current_ = std::move(telemetry_);
-      telemetry_.reset();
-    } else {
-      return;
-    }
+    current_ = queue_.pop_event();
+    if (!current_) current_ = queue_.take_telemetry();
+    if (!current_) return;
     writing_ = true;
     write_timer_.expires_after(core->options.write_timeout);
     write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
@@ -411,8 +399,7 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
   std::uint64_t id_ = 0;
   http::request<http::string_body> req_;
   beast::flat_buffer rx_;
-  std::deque<Message> events_;  // bounded by max_queued_events
-  Message telemetry_;           // newest telemetry not yet written
+  OutboundQueue queue_;         // the slow-client rule
   Message current_;             // being written
   bool writing_ = false;
   bool closed_ = false;

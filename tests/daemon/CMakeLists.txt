@@ -11,6 +11,7 @@ hbeam_add_test(test_daemon
     web_daemon_test.cpp
     station_fault_test.cpp
     line_framer_test.cpp
+    outbound_queue_test.cpp
     station_link_test.cpp
     fault_proxy.cpp fault_scenarios_test.cpp crash_loop_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
