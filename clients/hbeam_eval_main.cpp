@@ -16,6 +16,7 @@
 #include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/fixed_policy.hpp"
+#include "hbeam/sim/lowest_first_policy.hpp"
 #include "hbeam/sim/planner.hpp"
 
 namespace {
@@ -24,7 +25,7 @@ using hbeam::sim::CellParams;
 using hbeam::sim::GroupStats;
 
 constexpr const char* kUsage =
-    "usage: hbeam-eval --policy fixed|planner|MODEL_FILE [--plates A-B] [--jobs N] [--seed S]\n"
+    "usage: hbeam-eval --policy fixed|lowest-first|planner|MODEL_FILE [--plates A-B] [--jobs N] [--seed S]\n"
     "                  [--job FILE] [--cell FILE] [--threads T] [--json]\n"
     "  --plates A-B  plate counts of the random jobs (default 6-10)\n"
     "  --jobs N      random jobs per plate count (default 200)\n"
@@ -91,9 +92,10 @@ Options parse(int argc, char** argv) {
 
 hbeam::sim::ControllerFactory make_factory(const std::string& policy) {
   if (policy == "fixed") return [] { return std::make_unique<hbeam::sim::FixedPolicy>(); };
+  if (policy == "lowest-first") return [] { return std::make_unique<hbeam::sim::LowestFirstPolicy>(); };
   if (policy == "planner") return [] { return std::make_unique<hbeam::sim::Planner>(); };
   if (!std::filesystem::exists(policy))
-    fail("--policy '" + policy + "' is neither fixed, planner nor a model file");
+    fail("--policy '" + policy + "' is neither fixed, lowest-first, planner nor a model file");
   // Load (and fully check) once here, so that a bad file is one clear error; each thread then gets
   // its own controller built from the checked model.
   const auto model = std::make_shared<hbeam::policy::Model>(hbeam::policy::load_model(policy));

@@ -26,13 +26,16 @@ constexpr const char* kUsage =
     "usage: hbeam-train --algo rmappo|mappo [--plates A-B] [--seed S] [--out FILE] [--steps N]\n"
     "                   [--log FILE] [--envs N] [--threads T] [--lr X] [--critic-lr X] [--clip E]\n"
     "                   [--entropy X] [--epochs K] [--mini-batches M] [--hidden H] [--adam]\n"
-    "                   [--eval-every K] [--checkpoint-every K] [--cell FILE] [--init MODEL] [--quiet]\n"
+    "                   [--eval-every K] [--checkpoint-every K] [--cell FILE] [--init MODEL] [--imitate K]\n"
+    "                   [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
     "  --steps N       environment steps to train for (default 2000000)\n"
     "  --out FILE      model file (default models/<algo>.hbm); the best validated model is kept\n"
     "  --log FILE      CSV log of every iteration (default <out>.csv)\n"
     "  --threads T     worker threads; 1 makes a run deterministic for its seed (default 2)\n"
     "  --init MODEL    continue from a model file (a curriculum stage); optimiser state restarts\n"
+    "  --imitate K     the first K iterations clone the lowest-first rule (DAgger: the rule drives a\n"
+    "                  share of the steps falling from all to none) instead of PPO; PPO follows\n"
     "  --sweep         initial learning rate x clip epsilon grid, several seeds, reporting the mean\n"
     "                  reward of the last 10 iterations (the paper's figure 10)\n";
 
@@ -107,6 +110,9 @@ Options parse(int argc, char** argv) {
       o.config.adam = true;
     } else if (a == "--eval-every") {
       o.config.eval_every = static_cast<int>(hbeam::cli::parse_whole(value(), "--eval-every", 0, 1'000'000));
+    } else if (a == "--imitate") {
+      o.config.imitation_iterations =
+          static_cast<int>(hbeam::cli::parse_whole(value(), "--imitate", 0, 1'000'000));
     } else if (a == "--checkpoint-every") {
       o.checkpoint_every =
           static_cast<int>(hbeam::cli::parse_whole(value(), "--checkpoint-every", 0, 1'000'000));
@@ -138,7 +144,7 @@ void csv_header(std::ostream& out) {
   out << "iteration,env_steps,episodes,mean_episode_reward,success_rate,makespan_over_lb,policy_loss,value_"
          "loss,"
          "entropy,approx_kl,clip_fraction,grad_norm,actor_lr,steps_per_second,eval_makespan_over_lb,"
-         "eval_success_rate\n";
+         "eval_success_rate,imitation\n";
 }
 
 void csv_row(std::ostream& out, const IterationStats& s) {
@@ -151,7 +157,7 @@ void csv_row(std::ostream& out, const IterationStats& s) {
   } else {
     out << ',';
   }
-  out << '\n';
+  out << ',' << (s.imitation ? 1 : 0) << '\n';
   out.flush();
 }
 
@@ -179,9 +185,9 @@ std::vector<IterationStats> train(const Options& o, const hbeam::sim::CellParams
     const double left = elapsed / s.iteration * (total - s.iteration);
     if (!o.quiet) {
       std::fprintf(stderr,
-                   "iter %4d/%d  steps %9lld  reward %8.2f  makespan/LB %6.3f  success %5.1f%%  %6.0f "
+                   "%s %4d/%d  steps %9lld  reward %8.2f  makespan/LB %6.3f  success %5.1f%%  %6.0f "
                    "steps/s  left %s",
-                   s.iteration, total, static_cast<long long>(s.env_steps), s.mean_episode_reward,
+                   s.imitation ? "imitate" : "iter   ", s.iteration, total, static_cast<long long>(s.env_steps), s.mean_episode_reward,
                    s.makespan_over_lb, 100.0 * s.success_rate, s.steps_per_second, duration(left).c_str());
       if (s.evaluated)
         std::fprintf(stderr, "  [validation %6.4f, %5.1f%% done]", s.eval_makespan_over_lb,

@@ -6,6 +6,7 @@ hbeam_add_module(sim
     src/environment.cpp
     src/evaluation.cpp
     src/fixed_policy.cpp
+    src/lowest_first_policy.cpp
     src/job.cpp
     src/job_generator.cpp
     src/observation.cpp

@@ -21,6 +21,7 @@
 #include "hbeam/sim/controller.hpp"
 #include "hbeam/sim/environment.hpp"
 #include "hbeam/sim/job_generator.hpp"
+#include "hbeam/sim/lowest_first_policy.hpp"
 #include "hbeam/sim/observation.hpp"
 
 namespace hbeam::policy {
@@ -169,6 +170,7 @@ void TrainerConfig::validate() const {
   if (total_steps < 1) fail("total_steps must be positive");
   if (threads < 1) fail("threads must be at least 1");
   if (eval_every < 0 || eval_jobs < 1) fail("eval_every must be >= 0 and eval_jobs >= 1");
+  if (imitation_iterations < 0) fail("imitation_iterations must be non-negative");
 }
 
 struct MappoTrainer::Impl {
@@ -200,6 +202,7 @@ struct MappoTrainer::Impl {
   // (e*4 + w)*T + t. Hidden states are the ones entering the step, before an episode-start reset.
   Matf obs_g, obs_w, state, h_g, h_w, h_c;
   Vecf start_g, start_w, act_g, act_w, logp_g, logp_w, reward;
+  Vecf teach_g, teach_w;  // the teacher's actions, filled while imitating
   std::vector<std::uint8_t> done;
   Matf values, active, boot;  // 5 x E*T normalised values, masks; 5 x E bootstrap values
   Matf advantages, returns;   // 5 x E*T
@@ -250,6 +253,8 @@ struct MappoTrainer::Impl {
     act_w.resize(kWelders * E * T);
     logp_g.resize(E * T);
     logp_w.resize(kWelders * E * T);
+    teach_g.setZero(E * T);
+    teach_w.setZero(kWelders * E * T);
     reward.resize(E * T);
     done.assign(static_cast<std::size_t>(E * T), 0);
     values.resize(kAgents, E * T);
@@ -303,6 +308,15 @@ struct MappoTrainer::Impl {
     const float w_log_std = nets.welder.head().log_std()(0);
     const float half_log_2pi = static_cast<float>(0.5 * std::log(2.0 * std::numbers::pi));
     sim::Actions actions{};
+    sim::Actions teacher_actions{};
+    sim::LowestFirstPolicy teacher;
+    const bool imitating = is_imitating();
+    // DAgger: the teacher drives a share of the steps that falls linearly from all to none over the
+    // first half; in the second half the student drives alone and learns the teacher's way out of
+    // the states its own mistakes lead to.
+    const double teacher_share =
+        imitating ? std::max(0.0, 1.0 - 2.0 * static_cast<double>(iteration - 1) / config.imitation_iterations)
+                  : 0.0;
     for (Index t = 0; t < T; ++t) {
       for (Index b = 0; b < B; ++b) {
         const Index e = e0 + b;
@@ -345,9 +359,12 @@ struct MappoTrainer::Impl {
         const Index col = e * T + t;
         const auto mask = slot.env.active_mask();
         for (Index a = 0; a < kAgents; ++a) active(a, col) = mask[static_cast<std::size_t>(a)];
+        // While imitating, every other environment runs the student's mean actions, as it will be
+        // run in use, so that the places where the deterministic policy stalls are visited and labelled.
+        const float noise_scale = imitating && e % 2 == 0 ? 0.0f : 1.0f;
         values.col(col) = cf.values.col(b);
         {
-          const float noise = static_cast<float>(slot.rng.normal());
+          const float noise = static_cast<float>(slot.rng.normal()) * noise_scale;
           const float a = gf.mean(0, b) + g_std * noise;
           act_g(col) = a;
           logp_g(col) = -0.5f * noise * noise - g_log_std - half_log_2pi;
@@ -355,11 +372,18 @@ struct MappoTrainer::Impl {
         }
         for (Index k = 0; k < kWelders; ++k) {
           const Index wcol = (e * kWelders + k) * T + t;
-          const float noise = static_cast<float>(slot.rng.normal());
+          const float noise = static_cast<float>(slot.rng.normal()) * noise_scale;
           const float a = wf.mean(0, b * kWelders + k) + w_std * noise;
           act_w(wcol) = a;
           logp_w(wcol) = -0.5f * noise * noise - w_log_std - half_log_2pi;
           actions[static_cast<std::size_t>(k + 1)] = static_cast<double>(a);
+        }
+        if (imitating) {
+          teacher.decide(params, slot.env.job(), slot.env.state(), teacher_actions);
+          teach_g(col) = static_cast<float>(teacher_actions[sim::kGripper]);
+          for (Index k = 0; k < kWelders; ++k)
+            teach_w((e * kWelders + k) * T + t) = static_cast<float>(teacher_actions[static_cast<std::size_t>(k + 1)]);
+          if (slot.rng.uniform() < teacher_share) actions = teacher_actions;
         }
         // The environment runs the shielded actions; the policy is judged on what it sampled.
         (void)sim::shield_actions(params, slot.env.job(), slot.env.state(), actions);
@@ -432,9 +456,10 @@ struct MappoTrainer::Impl {
   }
 
   // One PPO step of an actor on chunks (sequence, chunk index) of its buffer.
+  // While imitating (teach set) the chunk's actions are the teacher's and the step is behaviour cloning.
   UpdateStats update_actor(Actor<float>& net, Optimizer& opt, const Matf& obs, const Matf& h,
                            const Vecf& start, const Vecf& act, const Vecf& logp, bool is_welder,
-                           const std::vector<std::pair<Index, Index>>& chunks) {
+                           const std::vector<std::pair<Index, Index>>& chunks, const Vecf* teach) {
     const auto T = static_cast<Index>(config.rollout_steps);
     const auto L = static_cast<Index>(config.chunk_length);
     const auto B = static_cast<Index>(chunks.size());
@@ -452,7 +477,7 @@ struct MappoTrainer::Impl {
         const Index dst = t * B + b;
         const Index env_col = env * T + chunk * L + t;
         x.col(dst) = obs.col(src);
-        a(0, dst) = act(src);
+        a(0, dst) = teach != nullptr ? (*teach)(src) : act(src);
         st(dst) = start(src);
         old(dst) = logp(src);
         adv(dst) = advantages(agent, env_col);
@@ -460,7 +485,8 @@ struct MappoTrainer::Impl {
       }
     }
     net.zero_grad();
-    (void)net.forward(x, h0, st, B);
+    const auto& forward = net.forward(x, h0, st, B);
+    if (teach != nullptr) return imitate(net, opt, forward.mean, a, mask);
     const Vecf lp = net.log_prob(a);
     const Vecf entropy = Vecf::Constant(N, net.entropy());
     const auto loss = ppo_actor_loss<float>(lp, old, adv, entropy, mask, static_cast<float>(config.clip_eps),
@@ -476,6 +502,28 @@ struct MappoTrainer::Impl {
     s.clip_fraction = static_cast<double>(loss.clip_fraction);
     return s;
   }
+
+  // Behaviour cloning on the last forward: maximise the log-likelihood of the teacher's actions on the
+  // active samples. The log std keeps its value (its gradient is dropped), so the step fits the means
+  // only, a least-squares fit, and PPO later starts with the exploration it was configured with.
+  UpdateStats imitate(Actor<float>& net, Optimizer& opt, const Matf& mean, const Matf& teacher,
+                      const Vecf& mask) {
+    const float count = std::max(mask.sum(), 1.0f);
+    const Vecf d_log_prob = -mask / count;
+    net.backward(teacher, d_log_prob, Vecf::Zero(mask.size()));
+    // The head's log std is the last action_dim entries of the flat layout (networks.hpp).
+    auto grads = net.gradients();
+    std::fill(grads.end() - net.action_dim(), grads.end(), 0.0f);
+    UpdateStats s;
+    s.grad_norm =
+        static_cast<double>(clip_grad_norm<float>(net.gradients(), static_cast<float>(config.max_grad_norm)));
+    opt.step(net.parameters(), net.gradients());
+    s.policy_loss = static_cast<double>(((mean - teacher).array().square().colwise().sum().transpose() *
+                                         mask.array()).sum() / count);
+    return s;
+  }
+
+  [[nodiscard]] bool is_imitating() const noexcept { return iteration <= config.imitation_iterations; }
 
   UpdateStats update_critic(const std::vector<std::pair<Index, Index>>& chunks) {
     const auto T = static_cast<Index>(config.rollout_steps);
@@ -540,6 +588,8 @@ struct MappoTrainer::Impl {
     const auto E = static_cast<Index>(config.envs);
     const auto T = static_cast<Index>(config.rollout_steps);
     const auto W = static_cast<Index>(workers.size());
+    const bool imitating = is_imitating();
+    stats.imitation = imitating;
 
     for (auto& f : finished) f.clear();
     parallel_for(config.threads, W,
@@ -574,10 +624,10 @@ struct MappoTrainer::Impl {
         parallel_for(config.threads, 2, [&](Index job) {
           if (job == 0) {
             w = update_actor(welder, welder_opt, obs_w, h_w, start_w, act_w, logp_w, true,
-                             part(w_chunks, m, config.mini_batches));
+                             part(w_chunks, m, config.mini_batches), imitating ? &teach_w : nullptr);
           } else {
             g = update_actor(gripper, gripper_opt, obs_g, h_g, start_g, act_g, logp_g, false,
-                             part(g_chunks, m, config.mini_batches));
+                             part(g_chunks, m, config.mini_batches), imitating ? &teach_g : nullptr);
             c = update_critic(part(c_chunks, m, config.mini_batches));
           }
         });

@@ -55,6 +55,14 @@ float phase_progress(const CellParams& params, const CellState& state) noexcept 
   }
 }
 
+}  // namespace
+
+float reach(const CellParams& params, std::size_t agent, double distance) noexcept {
+  return f(std::clamp(distance / step_length(params, agent), -1.0, 1.0));
+}
+
+namespace {
+
 void gripper_observation(const CellParams& params, const Job& job, const CellState& state,
                          std::span<float> out) noexcept {
   const double inv_l = 1.0 / params.beam_length;
@@ -78,6 +86,12 @@ void gripper_observation(const CellParams& params, const Job& job, const CellSta
       out[k++] = present ? f((job[list.index[s]].y - g) * inv_l) : 0.0f;
       out[k++] = present ? 1.0f : 0.0f;
     }
+  }
+  for (int side = 0; side < 2; ++side) {
+    PlateList list = pending_on_side(job, state, side);
+    sort_by_distance(list, job, g);
+    for (std::size_t s = 0; s < kGripperPlateSlots; ++s)
+      out[k++] = s < list.count ? reach(params, kGripper, job[list.index[s]].y - g) : 0.0f;
   }
 }
 
@@ -108,6 +122,16 @@ void welder_observation(const CellParams& params, const Job& job, const CellStat
     out[k++] = present ? 1.0f : 0.0f;
   }
   for (std::size_t w = kW1; w <= kW4; ++w) out[k++] = w == agent ? 1.0f : 0.0f;
+  out[k++] = reach(params, agent, home_position(params, agent) - y);
+  const double clear = is_high_welder(agent) ? params.safe_separation : -params.safe_separation;
+  for (std::size_t s = 0; s < kWelderPlateSlots; ++s) {
+    const bool present = s < list.count;
+    const double plate_y = present ? job[list.index[s]].y : 0.0;
+    out[k++] = present ? reach(params, agent, plate_y - y) : 0.0f;
+    out[k++] = present ? reach(params, agent, plate_y + clear - y) : 0.0f;
+    out[k++] = present && welder_can_serve(params, agent, job[list.index[s]]) ? 1.0f : 0.0f;
+    out[k++] = present && welder_can_serve(params, track_mate(agent), job[list.index[s]]) ? 1.0f : 0.0f;
+  }
 }
 
 }  // namespace

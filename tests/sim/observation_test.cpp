@@ -19,8 +19,8 @@ std::vector<float> observe(const Job& job, const CellState& s, std::size_t agent
 }
 
 TEST(Observation, SizesAreTheDocumentedLayout) {
-  EXPECT_EQ(kGripperObservationSize, 30u);
-  EXPECT_EQ(kWelderObservationSize, 29u);
+  EXPECT_EQ(kGripperObservationSize, 40u);
+  EXPECT_EQ(kWelderObservationSize, 54u);
   EXPECT_EQ(kGlobalStateSize, 83u);
 }
 
@@ -46,6 +46,10 @@ TEST(Observation, GripperSeesItsStatusTheWeldersAndNearestPlates) {
   // Right beam: plate 1, 1 m above G.
   EXPECT_FLOAT_EQ(o[20], 1.0f / 8);
   EXPECT_EQ(o[21], 1.0f);
+  // Reach: 3 m and 1 m are beyond one step of G (0.2 m), so full speed up; empty slots 0.
+  EXPECT_EQ(o[30], 1.0f);
+  EXPECT_EQ(o[31], 0.0f);
+  EXPECT_EQ(o[35], 1.0f);
   for (float v : o) EXPECT_NE(v, -99.0f);  // Every slot written.
 }
 
@@ -74,6 +78,27 @@ TEST(Observation, WelderSeesItsSideOnlyAndNotWhetherGHoldsAPlate) {
   EXPECT_EQ(carrying[25], 0.0f);
   EXPECT_EQ(carrying[26], 1.0f);
   EXPECT_EQ(carrying[27], 0.0f);
+  // Reach: home (8.0) is 3 m up; plate 0 is 3 m down; its clear spot (3.0) 2 m down; empty slots 0.
+  EXPECT_EQ(carrying[29], 1.0f);
+  EXPECT_EQ(carrying[30], -1.0f);
+  EXPECT_EQ(carrying[31], -1.0f);
+  EXPECT_EQ(carrying[32], 1.0f);  // W2 can serve plate 0 at 2.0 m ...
+  EXPECT_EQ(carrying[33], 1.0f);  // ... and so can its mate W1.
+  EXPECT_EQ(carrying[38], 0.0f);  // Third slot empty.
+  EXPECT_EQ(reach(CellParams{}, kW2, 0.15), 0.5f);  // Half of a welder's 0.3 m step.
+}
+
+TEST(Observation, WelderSeesWhichPlatesAreItsOwnToServe) {
+  // 7.05 m is within 0.1 m of W1's highest y (7.0) but outside its range: only W2 may weld it.
+  const Job job = make_job({{0, 7.05}});
+  CellState s = initial_state(CellParams{}, job);
+  s.y = {0.0, 7.0, 8.0, 0.0, 8.0};
+  const auto low = observe(job, s, kW1);
+  EXPECT_EQ(low[32], 0.0f);
+  EXPECT_EQ(low[33], 1.0f);
+  const auto high = observe(job, s, kW2);
+  EXPECT_EQ(high[32], 1.0f);
+  EXPECT_EQ(high[33], 0.0f);
 }
 
 TEST(Observation, GlobalStateSeesEverything) {

@@ -40,6 +40,7 @@ struct TrainerConfig {
   unsigned threads = 2;                  ///< Worker threads for rollouts and updates (1: deterministic).
   int eval_every = 10;                   ///< Iterations between evaluations of the mean policy (0: never).
   std::size_t eval_jobs = 10;            ///< Validation jobs per plate count.
+  int imitation_iterations = 0;          ///< First iterations clone the lowest-first rule (DAgger), then PPO.
 
   /// Throws std::invalid_argument naming a bad value.
   void validate() const;
@@ -73,6 +74,7 @@ struct IterationStats {
   bool evaluated = false;             ///< Whether the mean policy was evaluated after it.
   double eval_makespan_over_lb = 0;   ///< Validation makespan over LB (mean policy).
   double eval_success_rate = 0;       ///< Validation success rate.
+  bool imitation = false;             ///< Whether this iteration cloned the teacher instead of PPO.
   std::vector<GroupEpisodes> groups;  ///< The ended episodes per plate count.
 };
 
