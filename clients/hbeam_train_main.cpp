@@ -26,7 +26,8 @@ constexpr const char* kUsage =
     "usage: hbeam-train --algo rmappo|mappo [--plates A-B] [--seed S] [--out FILE] [--steps N]\n"
     "                   [--log FILE] [--envs N] [--threads T] [--lr X] [--critic-lr X] [--clip E]\n"
     "                   [--entropy X] [--epochs K] [--mini-batches M] [--hidden H] [--adam]\n"
-    "                   [--eval-every K] [--checkpoint-every K] [--cell FILE] [--init MODEL] [--imitate K]\n"
+    "                   [--eval-every K] [--eval-jobs N] [--checkpoint-every K] [--cell FILE]\n"
+    "                   [--init MODEL] [--imitate K]\n"
     "                   [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
     "  --steps N       environment steps to train for (default 2000000)\n"
@@ -34,6 +35,7 @@ constexpr const char* kUsage =
     "  --log FILE      CSV log of every iteration (default <out>.csv)\n"
     "  --threads T     worker threads; 1 makes a run deterministic for its seed (default 2)\n"
     "  --init MODEL    continue from a model file (a curriculum stage); optimiser state restarts\n"
+    "  --eval-jobs N   validation jobs per plate count; the best validated model is the one written\n"
     "  --imitate K     the first K iterations clone the lowest-first rule (DAgger: the rule drives a\n"
     "                  share of the steps falling from all to none) instead of PPO; PPO follows\n"
     "  --sweep         initial learning rate x clip epsilon grid, several seeds, reporting the mean\n"
@@ -110,6 +112,8 @@ Options parse(int argc, char** argv) {
       o.config.adam = true;
     } else if (a == "--eval-every") {
       o.config.eval_every = static_cast<int>(hbeam::cli::parse_whole(value(), "--eval-every", 0, 1'000'000));
+    } else if (a == "--eval-jobs") {
+      o.config.eval_jobs = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--eval-jobs", 1, 10'000));
     } else if (a == "--imitate") {
       o.config.imitation_iterations =
           static_cast<int>(hbeam::cli::parse_whole(value(), "--imitate", 0, 1'000'000));

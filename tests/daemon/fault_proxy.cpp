@@ -6,6 +6,7 @@
 #include <deque>
 #include <future>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <span>
 #include <string>
@@ -31,6 +32,7 @@ struct Settings {
   bool drop = false;
   bool duplicate = false;
   std::size_t corrupt = 0;  // chunks still to corrupt
+  std::size_t reorder = 0;  // chunk pairs still to swap
   bool cut_armed = false;
   std::uint8_t cut_function = 0;
 };
@@ -45,6 +47,8 @@ struct AtomicCounters {
   std::atomic<std::uint64_t> chunks_duplicated{0};
   std::atomic<std::uint64_t> bytes_corrupted{0};
   std::atomic<std::uint64_t> chunks_delayed{0};
+  std::atomic<std::uint64_t> chunks_held{0};
+  std::atomic<std::uint64_t> chunks_reordered{0};
   std::atomic<std::uint64_t> frames_out{0};
   std::atomic<std::uint64_t> frame_errors_out{0};
   std::array<std::atomic<std::uint64_t>, 256> by_function{};
@@ -125,6 +129,7 @@ class Session : public std::enable_shared_from_this<Session> {
       for (auto& item : p.queue) item.release = now;
       p.timer.cancel();
     }
+    for (Direction d : {Direction::kToTarget, Direction::kToClient}) release_held(d);
   }
 
   void close() {
@@ -136,7 +141,10 @@ class Session : public std::enable_shared_from_this<Session> {
       s->close(ignored);
     }
     connect_timer_.cancel();
-    for (auto& p : pipes_) p.timer.cancel();
+    for (auto& p : pipes_) {
+      p.timer.cancel();
+      p.hold_timer.cancel();
+    }
     if (core_->sessions.erase(shared_from_this()) > 0) --core_->open;
   }
 
@@ -146,13 +154,15 @@ class Session : public std::enable_shared_from_this<Session> {
     std::string bytes;
   };
   struct Pipe {
-    explicit Pipe(const asio::any_io_executor& ex) : timer(ex) {}
+    explicit Pipe(const asio::any_io_executor& ex) : timer(ex), hold_timer(ex) {}
     std::array<char, kChunk> rx{};
     std::deque<Item> queue;
     std::size_t queued = 0;
     bool reading = false;
     bool writing = false;  // a write or its delay timer is pending
     asio::steady_timer timer;
+    std::optional<Item> held;          // reorder(): waits for the next chunk to overtake it
+    asio::steady_timer hold_timer;     // sends the held chunk alone when none follows in time
     std::vector<std::uint8_t> decode;  // bytes written, for counting frames
   };
 
@@ -180,11 +190,14 @@ class Session : public std::enable_shared_from_this<Session> {
     c.bytes_in += n;
     ++c.chunks_in;
     Settings s;
+    bool hold = false;
     {
       std::lock_guard lock(core_->mutex);
       Settings& live = core_->settings[dir_index(d)];
       s = live;
       if (live.corrupt > 0) --live.corrupt;
+      hold = live.reorder > 0 && !p.held && !s.drop;
+      if (hold) --live.reorder;
     }
     if (s.drop) {
       c.bytes_dropped += n;
@@ -200,10 +213,37 @@ class Session : public std::enable_shared_from_this<Session> {
     if (!p.queue.empty()) release = std::max(release, p.queue.back().release);  // order is kept
     const int copies = s.duplicate ? 2 : 1;
     if (s.duplicate) ++c.chunks_duplicated;
+    if (hold) {
+      ++c.chunks_held;
+      p.queued += chunk.size();
+      p.held = Item{release, std::move(chunk)};
+      p.hold_timer.expires_after(FaultProxy::kReorderWindow);
+      p.hold_timer.async_wait([self = shared_from_this(), d](const boost::system::error_code& ec) {
+        if (ec || self->closed_) return;  // cancelled: the chunk was swapped, released or closed
+        self->release_held(d);
+        self->write(d);
+      });
+      return;
+    }
     for (int k = 0; k < copies; ++k) {
       p.queued += chunk.size();
       p.queue.push_back({release, chunk});
     }
+    if (p.held) {  // this chunk overtook the held one, which now follows it
+      ++c.chunks_reordered;
+      p.hold_timer.cancel();
+      release_held(d);
+    }
+  }
+
+  /// Queues the chunk reorder() holds, if any (its bytes are already counted in queued).
+  void release_held(Direction d) {
+    Pipe& p = pipes_[dir_index(d)];
+    if (!p.held) return;
+    Item item = std::move(*p.held);
+    p.held.reset();
+    if (!p.queue.empty()) item.release = std::max(item.release, p.queue.back().release);
+    p.queue.push_back(std::move(item));
   }
 
   void write(Direction d) {
@@ -362,6 +402,11 @@ void FaultProxy::duplicate(Direction d, bool on) {
   core_->settings[dir_index(d)].duplicate = on;
 }
 
+void FaultProxy::reorder(Direction d, std::size_t n) {
+  std::lock_guard lock(core_->mutex);
+  core_->settings[dir_index(d)].reorder = n;
+}
+
 void FaultProxy::corrupt(Direction d, std::size_t n) {
   std::lock_guard lock(core_->mutex);
   core_->settings[dir_index(d)].corrupt = n;
@@ -395,8 +440,9 @@ FaultProxy::Counters FaultProxy::counters(Direction d) const {
   const AtomicCounters& c = core_->counters[dir_index(d)];
   return {c.bytes_in.load(),          c.chunks_in.load(),       c.bytes_out.load(),
           c.chunks_out.load(),        c.bytes_dropped.load(),   c.chunks_duplicated.load(),
-          c.bytes_corrupted.load(),   c.chunks_delayed.load(),  c.frames_out.load(),
-          c.frame_errors_out.load()};
+          c.bytes_corrupted.load(),   c.chunks_delayed.load(),  c.chunks_held.load(),
+          c.chunks_reordered.load(),
+          c.frames_out.load(),        c.frame_errors_out.load()};
 }
 
 std::uint64_t FaultProxy::frames(Direction d, std::uint8_t function) const {

@@ -1,6 +1,6 @@
 #pragma once
 /// @file A fault-injecting TCP proxy for the reliability tests: it sits between hbeamd and a station and,
-/// on command, delays, drops, duplicates, corrupts, stalls or cuts what passes, or refuses new
+/// on command, delays, drops, duplicates, reorders, corrupts, stalls or cuts what passes, or refuses new
 /// connections. It runs on its own io_context thread, like a flaky cable or switch between machines.
 
 #include "hbeam/station/detail/asio.hpp"  // first: see there
@@ -45,6 +45,8 @@ class FaultProxy {
     std::uint64_t chunks_duplicated = 0;  ///< chunks sent twice by duplicate()
     std::uint64_t bytes_corrupted = 0;    ///< bytes flipped by corrupt()
     std::uint64_t chunks_delayed = 0;     ///< chunks held back by delay()
+    std::uint64_t chunks_held = 0;        ///< chunks reorder() held back for a partner
+    std::uint64_t chunks_reordered = 0;   ///< held chunks sent after the chunk that followed them
     std::uint64_t frames_out = 0;         ///< valid frames among the bytes written
     std::uint64_t frame_errors_out = 0;   ///< framing errors among the bytes written (corruption)
   };
@@ -59,7 +61,8 @@ class FaultProxy {
   /// The port to connect to instead of the target.
   [[nodiscard]] std::uint16_t port() const noexcept { return port_; }
 
-  /// Clears every fault (delay, drop, duplicate, corrupt, stall, refuse, an armed cut); queued bytes flow.
+  /// Clears every fault (delay, drop, duplicate, reorder, corrupt, stall, refuse, an armed cut); queued
+  /// and held bytes flow.
   void pass();
   /// Holds each chunk of direction d for ms before writing it (order kept); 0 clears.
   void delay(Direction d, std::chrono::milliseconds ms);
@@ -67,6 +70,11 @@ class FaultProxy {
   void drop(Direction d, bool on = true);
   /// Writes every chunk of direction d twice (on) or once (off).
   void duplicate(Direction d, bool on = true);
+  /// Swaps the next n pairs of chunks of direction d: a chunk is held until the next one has been
+  /// sent, or for kReorderWindow when none follows (then it goes alone, late).
+  void reorder(Direction d, std::size_t n);
+  /// How long reorder() holds a chunk waiting for the one to swap it with.
+  static constexpr std::chrono::milliseconds kReorderWindow{20};
   /// Flips one byte (the middle one) of each of the next n chunks of direction d.
   void corrupt(Direction d, std::size_t n);
   /// Stops forwarding both ways (on) while keeping the connections open; off lets the held bytes go.

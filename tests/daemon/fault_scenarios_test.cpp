@@ -423,6 +423,40 @@ TEST(FaultScenarios, CorruptedAndDuplicatedFrames) {
   sc.check_record();
 }
 
+TEST(FaultScenarios, ReorderedFrames) {
+  // TCP keeps order, but a faulty gateway between cell and station may not: chunks are swapped in
+  // pairs each way. Replies are matched by transaction id, so an overtaken reply is stale or late.
+  Scenario sc(static_cast<int>(kW1));
+  ASSERT_TRUE(sc.ready());
+  ASSERT_TRUE(sc.start_default_job());
+  ASSERT_TRUE(sc.wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s));
+  for (Direction d : {Direction::kToClient, Direction::kToTarget}) {
+    const auto s = sc.status();
+    if (s["state"] == "idle") break;  // the job is already done
+    if (s["state"] == "fault") {
+      sc.recover();
+      ASSERT_FALSE(testing::Test::HasFatalFailure());
+    }
+    sc.proxy().reorder(d, 20);
+    std::this_thread::sleep_for(300ms);
+    sc.proxy().reorder(d, 0);
+  }
+  sc.finish(8s, 6);
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
+  const auto up = sc.proxy().counters(Direction::kToTarget);
+  const auto down = sc.proxy().counters(Direction::kToClient);
+  // A link has one request in flight at a time, so a held chunk seldom finds a partner: mostly the
+  // reorder arrives as a 20 ms delay. Either way the job must come out whole.
+  EXPECT_GE(up.chunks_held + down.chunks_held, 2U);
+  const json link = sc.link_metrics(sc.metrics());
+  sc.report("reorder", "W1's chunks swapped in pairs, 20 pairs each way (a chunk waits up to 20 ms for its partner)",
+            "one request in flight per link, so held chunks mostly went alone, late; any swap rejected by transaction id",
+            {{"chunks_held", up.chunks_held + down.chunks_held},
+             {"chunks_reordered", up.chunks_reordered + down.chunks_reordered},
+             {"frames_rejected_by_reason", link["frames_rejected"]}});
+  sc.check_record();
+}
+
 TEST(FaultScenarios, RepliesDelayedBeyondTheirDeadline) {
   Scenario sc(static_cast<int>(kW1));
   ASSERT_TRUE(sc.ready());

@@ -202,6 +202,33 @@ TEST(Trainer, ShortTrainingOnOnePlateJobsRaisesTheSuccessRate) {
 namespace hbeam::policy {
 namespace {
 
+TEST(Trainer, ImitationClonesTheLowestFirstRuleQuickly) {
+  // A few DAgger iterations on 6-10 plate jobs: the untrained mean policy finishes none of the
+  // validation jobs; cloned, it finishes most. The log std is left alone, and the iterations say
+  // that they imitated.
+  TrainerConfig c;
+  c.recurrent = false;
+  c.envs = 16;
+  c.hidden = 32;
+  c.actor_lr = 1e-3;
+  c.ppo_epochs = 10;
+  c.mini_batches = 4;
+  c.total_steps = 30 * 16 * 200;
+  c.imitation_iterations = 30;
+  c.threads = 1;
+  c.eval_every = 0;
+  c.eval_jobs = 4;
+  MappoTrainer trainer(c, sim::CellParams{});
+  const Model untrained = trainer.model();
+  const double before = success_rate(trainer.validate(untrained));
+  while (!trainer.finished()) EXPECT_TRUE(trainer.iterate().imitation);
+  const Model cloned = trainer.model();
+  EXPECT_LE(before, 0.05);
+  EXPECT_GE(success_rate(trainer.validate(cloned)), 0.6);
+  for (std::size_t a = 0; a < 2; ++a)
+    EXPECT_EQ(cloned.actors[a].parameters.back(), untrained.actors[a].parameters.back());
+}
+
 TEST(Trainer, LoadContinuesFromAModelOfTheSameShape) {
   MappoTrainer first(tiny(true), sim::CellParams{});
   (void)first.iterate();

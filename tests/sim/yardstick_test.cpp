@@ -3,6 +3,7 @@
 #include "hbeam/sim/cell_rules.hpp"
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/fixed_policy.hpp"
+#include "hbeam/sim/lowest_first_policy.hpp"
 #include "hbeam/sim/job_generator.hpp"
 #include "hbeam/sim/planner.hpp"
 #include "scripted_controller.hpp"
@@ -51,7 +52,8 @@ TEST(Yardsticks, NeverCollideOnRandomJobsOf1To16Plates) {
   const CellParams p;
   const auto jobs = standard_jobs(p, 1, 16, 25, 99);
   for (const auto& factory : {ControllerFactory([] { return std::make_unique<FixedPolicy>(); }),
-                              ControllerFactory([] { return std::make_unique<Planner>(); })}) {
+                              ControllerFactory([] { return std::make_unique<Planner>(); }),
+                              ControllerFactory([] { return std::make_unique<LowestFirstPolicy>(); })}) {
     const auto groups = evaluate_jobs(p, jobs, factory, 2);
     ASSERT_EQ(groups.size(), 16u);
     for (const auto& g : groups) {
@@ -73,6 +75,33 @@ TEST(Planner, WithinTwoPercentOfLBOn6To10Plates) {
     EXPECT_LE(g.makespan_over_lb, 1.02) << g.plates << " plates";
   }
   EXPECT_LE(makespan / lb, 1.02);
+}
+
+TEST(LowestFirstPolicy, MeetsTheLowerBoundOnRandomJobs) {
+  // G always goes out to the lowest pending plate, where a welder of that beam already waits: no
+  // wait ever lengthens G's own work, so the makespan is LB exactly (workcell.md: LB is tight).
+  const CellParams p;
+  const auto jobs = standard_jobs(p, 1, 16, 20, 321);
+  for (const auto& g : evaluate_jobs(p, jobs, [] { return std::make_unique<LowestFirstPolicy>(); }, 2)) {
+    EXPECT_EQ(g.successes, g.jobs) << g.plates << " plates";
+    EXPECT_DOUBLE_EQ(g.mean_makespan_steps, g.mean_lb_steps) << g.plates << " plates";
+  }
+}
+
+TEST(LowestFirstPolicy, LeavesAPlatePastTheLowWeldersReachToTheHighOne) {
+  // 7.05 m is 0.05 m past W1's range: W2 comes down to it and W1 keeps d_safe below.
+  const CellParams p;
+  const Job job = make_job({{0, 7.05}});
+  CellState s = initial_state(p, job);
+  s.y = {0.0, 7.0, 8.0, 0.0, 8.0};
+  EXPECT_DOUBLE_EQ(lowest_first_welder_target(p, job, s, kW2), 7.05);
+  EXPECT_NEAR(lowest_first_welder_target(p, job, s, kW1), 6.05, 1e-12);
+  EXPECT_DOUBLE_EQ(lowest_first_welder_target(p, job, s, kW4), 8.0);  // Nothing on the right: home.
+  Environment env(p);
+  LowestFirstPolicy rule;
+  const EpisodeResult r = run_episode(env, rule, job);
+  EXPECT_TRUE(r.success);
+  EXPECT_EQ(r.makespan_steps, r.lb_steps);
 }
 
 TEST(Planner, BeatsTheFixedPolicy) {
