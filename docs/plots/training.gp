@@ -38,3 +38,15 @@ do for [n=6:10] {
        'models/mappo.hbm.groups.csv' using ($3 == n ? $2 : 1/0):5 with points pt 6 ps 0.3 lc 2
 }
 unset multiplot
+
+# The imitation phase (hbeam-train --imitate): mean squared error of the action means against the
+# lowest-first rule's actions, on the active steps of each iteration's rollouts.
+set output 'docs/training_imitation_loss.png'
+set title 'Imitation: squared error of the action means against the teacher'
+set xlabel 'environment steps'
+set ylabel 'mean squared error'
+set logscale y
+set key top right
+plot 'models/rmappo.hbm.csv' using 2:($17 == 1 ? $7 : 1/0) with lines lw 2 title 'rMAPPO', \
+     'models/mappo.hbm.csv' using 2:($17 == 1 ? $7 : 1/0) with lines lw 2 title 'MAPPO'
+unset logscale y
