@@ -10,7 +10,11 @@ DEPS := cmake ninja-build g++ pkg-config libboost1.81-dev libeigen3-dev nlohmann
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: all deps configure build test demo bench plots clean
+# What CI adds after `make test`: clang's sanitizer and libFuzzer runtimes.
+CI_DEPS := clang libclang-rt-14-dev
+FUZZ_SECONDS ?= 60
+
+.PHONY: all deps configure build test sanitize demo bench plots clean
 
 all: build
 
@@ -43,6 +47,12 @@ $(WEB_NODE): tests/web/package-lock.json tests/web/package.json | deps
 
 test: build $(WEB_NODE)
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS) --timeout 300
+
+# CI's reliability stages: the suite under ASan+UBSan (clang, which also builds the fuzz harnesses),
+# each fuzz harness for FUZZ_SECONDS from its seed corpus, and the suite under TSan (gcc).
+sanitize:
+	@$(MAKE) --no-print-directory deps DEPS="$(DEPS) $(CI_DEPS)"
+	scripts/ci_sanitizers.sh all $(FUZZ_SECONDS)
 
 # hbeamd with its emulated stations, one 8-plate job run by hbeamctl, its result, a clean SIGTERM.
 demo: build

@@ -21,6 +21,11 @@ if(HBEAM_SANITIZE)
   target_compile_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers} -fno-omit-frame-pointer
                                                  -fno-sanitize-recover=all)
   target_link_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers})
+  # TSan does not model std::atomic_thread_fence, which Asio's fenced blocks use when a handler runs
+  # inline; without them Asio orders through its mutexes, which TSan sees.
+  if("thread" IN_LIST HBEAM_SANITIZE)
+    target_compile_definitions(hbeam_options INTERFACE BOOST_ASIO_DISABLE_FENCED_BLOCK)
+  endif()
 endif()
 
 # Fuzzing builds (clang): every library carries coverage instrumentation and ASan/UBSan, so that a

@@ -1,5 +1,7 @@
 #include "hbeam/policy/learned_controller.hpp"
 
+#include "hbeam/policy/flush_denormals.hpp"
+
 #include <utility>
 
 namespace hbeam::policy {
@@ -66,6 +68,7 @@ void LearnedController::reset(const sim::CellParams&, const sim::Job&, const sim
 
 void LearnedController::decide(const sim::CellParams& params, const sim::Job& job,
                                const sim::CellState& state, sim::Actions& actions) noexcept {
+  const FlushDenormals flush;
   // Every agent steps its network every timestep, masked or not, exactly as in training.
   for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
     const std::span<float> obs =

@@ -171,3 +171,23 @@ static_assert(noexcept(std::declval<ActorRuntime&>().reset(0)));
 
 }  // namespace
 }  // namespace hbeam::policy
+
+#include "hbeam/policy/flush_denormals.hpp"
+
+#include <limits>
+
+namespace hbeam::policy {
+namespace {
+
+TEST(FlushDenormals, FlushesInsideTheScopeAndRestoresTheModeAfter) {
+  volatile float tiny = std::numeric_limits<float>::min();  // smallest normal float
+  volatile float half = 0.5f;
+  {
+    const FlushDenormals flush;
+    EXPECT_EQ(tiny * half, 0.0f);  // the denormal result is flushed
+  }
+  EXPECT_GT(tiny * half, 0.0f);  // the caller's mode again: a denormal result
+}
+
+}  // namespace
+}  // namespace hbeam::policy
