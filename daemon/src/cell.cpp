@@ -303,7 +303,12 @@ void Cell::advance_job() {
       const auto w = static_cast<std::size_t>(j.coop_welder);
       if (j.g_slot == Slot::kRunning && g.program == p::ProgramKind::kNone) j.g_slot = Slot::kDone;
       if (j.w_slot == Slot::kRunning && live_[w].program == p::ProgramKind::kNone) j.w_slot = Slot::kDone;
-      if (j.g_slot == Slot::kDone && j.w_slot == Slot::kDone) complete_plate();
+      if (j.g_slot == Slot::kDone && j.w_slot == Slot::kDone) {
+        complete_plate();
+        // G sets off home in the step it is released, as in sim, not one read later.
+        if (mode_ == Mode::kRunning && j.g == GPhase::kReturning && !at_rest(sim::kGripper, g_home))
+          targets[sim::kGripper] = g_home;
+      }
       break;
     }
     case GPhase::kReturning:
@@ -333,7 +338,8 @@ void Cell::advance_job() {
     case GPhase::kCarrying:
     case GPhase::kDone: break;
   }
-  if (!job_) return;
+  // A fault latched above (the record refusing a write) stops the step here: no decision, no move.
+  if (!job_ || mode_ != Mode::kRunning) return;
 
   // The cooperation rule, on the live state, with sim's own function.
   if (j.g == GPhase::kCarrying) {
@@ -405,6 +411,7 @@ void Cell::advance_job() {
 
 void Cell::dispatch(const std::array<std::optional<double>, sim::kAgentCount>& targets_in,
                     const std::array<bool, sim::kAgentCount>& decided) {
+  if (mode_ != Mode::kRunning) return;  // never a move while faulted or paused
   auto targets = targets_in;
   // In transit the two mates of a track move on their own clocks: one may finish its step before
   // the other starts. The worst case of every track is checked with sim's collision rule, and a
