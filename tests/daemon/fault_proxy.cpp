@@ -33,6 +33,7 @@ struct Settings {
   bool duplicate = false;
   std::size_t corrupt = 0;  // chunks still to corrupt
   std::size_t reorder = 0;  // chunk pairs still to swap
+  std::chrono::milliseconds reorder_window{FaultProxy::kReorderWindow};
   bool cut_armed = false;
   std::uint8_t cut_function = 0;
 };
@@ -217,7 +218,7 @@ class Session : public std::enable_shared_from_this<Session> {
       ++c.chunks_held;
       p.queued += chunk.size();
       p.held = Item{release, std::move(chunk)};
-      p.hold_timer.expires_after(FaultProxy::kReorderWindow);
+      p.hold_timer.expires_after(s.reorder_window);
       p.hold_timer.async_wait([self = shared_from_this(), d](const boost::system::error_code& ec) {
         if (ec || self->closed_) return;  // cancelled: the chunk was swapped, released or closed
         self->release_held(d);
@@ -402,9 +403,10 @@ void FaultProxy::duplicate(Direction d, bool on) {
   core_->settings[dir_index(d)].duplicate = on;
 }
 
-void FaultProxy::reorder(Direction d, std::size_t n) {
+void FaultProxy::reorder(Direction d, std::size_t n, std::chrono::milliseconds window) {
   std::lock_guard lock(core_->mutex);
   core_->settings[dir_index(d)].reorder = n;
+  core_->settings[dir_index(d)].reorder_window = window;
 }
 
 void FaultProxy::corrupt(Direction d, std::size_t n) {

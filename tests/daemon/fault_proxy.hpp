@@ -70,11 +70,11 @@ class FaultProxy {
   void drop(Direction d, bool on = true);
   /// Writes every chunk of direction d twice (on) or once (off).
   void duplicate(Direction d, bool on = true);
-  /// Swaps the next n pairs of chunks of direction d: a chunk is held until the next one has been
-  /// sent, or for kReorderWindow when none follows (then it goes alone, late).
-  void reorder(Direction d, std::size_t n);
-  /// How long reorder() holds a chunk waiting for the one to swap it with.
+  /// How long reorder() holds a chunk waiting for the one to swap it with, by default.
   static constexpr std::chrono::milliseconds kReorderWindow{20};
+  /// Swaps the next n pairs of chunks of direction d: a chunk is held until the next one has been
+  /// sent, or for `window` when none follows (then it goes alone, late).
+  void reorder(Direction d, std::size_t n, std::chrono::milliseconds window = kReorderWindow);
   /// Flips one byte (the middle one) of each of the next n chunks of direction d.
   void corrupt(Direction d, std::size_t n);
   /// Stops forwarding both ways (on) while keeping the connections open; off lets the held bytes go.

@@ -26,10 +26,13 @@ class Link {
     });
   }
   FaultProxy& proxy() { return proxy_; }
-  /// Writes bytes as one chunk, then pauses so that the proxy reads it on its own.
+  /// Writes bytes and waits (bounded) until the proxy has read them, so that each send is one chunk.
   void send(const std::string& bytes) {
+    const std::uint64_t before = proxy_.counters(Direction::kToTarget).chunks_in;
     asio::write(client_, asio::buffer(bytes));
-    std::this_thread::sleep_for(5ms);
+    const auto end = std::chrono::steady_clock::now() + 2s;
+    while (proxy_.counters(Direction::kToTarget).chunks_in == before && std::chrono::steady_clock::now() < end)
+      std::this_thread::sleep_for(1ms);
   }
   /// Runs the sink until it holds n bytes or the timeout passes; returns what it holds.
   std::string receive(std::size_t n, std::chrono::milliseconds timeout = 2s) {
@@ -68,7 +71,7 @@ TEST(FaultProxy, PassesBytesInOrder) {
 TEST(FaultProxy, ReorderSwapsChunksInPairs) {
   Link link;
   (void)link.receive(0, 50ms);  // the sink accepts
-  link.proxy().reorder(Direction::kToTarget, 2);
+  link.proxy().reorder(Direction::kToTarget, 2, 2s);  // a long window: a slow machine still swaps
   for (const char* chunk : {"A", "B", "C", "D", "E"}) link.send(chunk);
   EXPECT_EQ(link.receive(5), "BADCE");  // two pairs swapped, then order again
   EXPECT_EQ(link.proxy().counters(Direction::kToTarget).chunks_reordered, 2U);
