@@ -210,6 +210,20 @@ class Scenario {
     ASSERT_TRUE(command("job.resume"));
   }
 
+  /// Injects a fault into each direction in turn, recovering first from a fault the previous one
+  /// latched; stops early once the job is done.
+  void inject_each_way(const std::function<void(Direction)>& inject) {
+    for (Direction d : {Direction::kToClient, Direction::kToTarget}) {
+      const auto s = status();
+      if (s["state"] == "idle") return;  // the job is already done
+      if (s["state"] == "fault") {
+        recover();
+        if (testing::Test::HasFatalFailure()) return;
+      }
+      inject(d);
+    }
+  }
+
   /// Drives the job to its end, recovering from every fault latched on the way (at most max_faults).
   void finish(Clock::duration deadline, int max_faults = 4) {
     const auto end = Clock::now() + deadline;
@@ -398,16 +412,11 @@ TEST(FaultScenarios, CorruptedAndDuplicatedFrames) {
   EXPECT_GT(rejected_dup, rejected0) << "duplicated replies were not rejected";
   // Corruption each way: the CRC rejects the frame; a lost reply is a timeout.
   const std::uint64_t station_errors0 = sc.stations().decode_errors(kW1);
-  for (Direction d : {Direction::kToClient, Direction::kToTarget}) {
-    const auto s = sc.status();
-    if (s["state"] == "idle") break;  // the job is already done
-    if (s["state"] == "fault") {
-      sc.recover();
-      ASSERT_FALSE(testing::Test::HasFatalFailure());
-    }
+  sc.inject_each_way([&](Direction d) {
     sc.proxy().corrupt(d, 3);
     std::this_thread::sleep_for(100ms);
-  }
+  });
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
   sc.finish(8s, 6);
   ASSERT_FALSE(testing::Test::HasFatalFailure());
   const json link = sc.link_metrics(sc.metrics());
@@ -430,17 +439,12 @@ TEST(FaultScenarios, ReorderedFrames) {
   ASSERT_TRUE(sc.ready());
   ASSERT_TRUE(sc.start_default_job());
   ASSERT_TRUE(sc.wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s));
-  for (Direction d : {Direction::kToClient, Direction::kToTarget}) {
-    const auto s = sc.status();
-    if (s["state"] == "idle") break;  // the job is already done
-    if (s["state"] == "fault") {
-      sc.recover();
-      ASSERT_FALSE(testing::Test::HasFatalFailure());
-    }
+  sc.inject_each_way([&](Direction d) {
     sc.proxy().reorder(d, 20);
     std::this_thread::sleep_for(300ms);
     sc.proxy().reorder(d, 0);
-  }
+  });
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
   sc.finish(8s, 6);
   ASSERT_FALSE(testing::Test::HasFatalFailure());
   const auto up = sc.proxy().counters(Direction::kToTarget);
