@@ -103,6 +103,9 @@ struct MotionSnapshot {
   friend bool operator==(const MotionSnapshot&, const MotionSnapshot&) = default;
 };
 
+/// True while a job runs.
+bool job_running(const json& s) { return s["state"] == "running" && s["job"].is_object(); }
+
 /// One scenario: the stations, an optional proxy in front of station `victim`, the daemon and a client.
 class Scenario {
  public:
@@ -166,6 +169,12 @@ class Scenario {
     return r && (*r)["ok"].get<bool>();
   }
   [[nodiscard]] bool start_default_job() { return start_job({{0, 1.5}, {0, 3.0}, {1, 2.0}, {0, 5.5}}); }
+
+  /// Waits for the cell, starts the default job and waits (bounded) until it has run a few steps.
+  [[nodiscard]] bool run_default_job_a_few_steps() {
+    return ready() && start_default_job() &&
+           wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s).has_value();
+  }
 
   [[nodiscard]] MotionSnapshot motion() {
     MotionSnapshot m;
@@ -342,8 +351,6 @@ class Scenario {
 
 constexpr std::size_t kW1 = 1;  // the faulted station: W1 (low welder of side 0)
 
-bool job_running(const json& s) { return s["state"] == "running" && s["job"].is_object(); }
-
 TEST(FaultScenarios, WelderLinkCutWhileItMoves) {
   Scenario sc(static_cast<int>(kW1));
   ASSERT_TRUE(sc.ready());
@@ -367,9 +374,7 @@ TEST(FaultScenarios, WelderLinkCutWhileItMoves) {
 
 TEST(FaultScenarios, StationStalledPastItsWatchdog) {
   Scenario sc(static_cast<int>(kW1));
-  ASSERT_TRUE(sc.ready());
-  ASSERT_TRUE(sc.start_default_job());
-  ASSERT_TRUE(sc.wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s));
+  ASSERT_TRUE(sc.run_default_job_a_few_steps());
   const std::uint64_t trips0 = sc.stations().watchdog_trips(kW1);
   // A short stall: past the station's watchdog (300 ms station time = 15 ms wall), under the request
   // deadline: W1 holds in SAFE, the daemon asks for OPERATIONAL again and carries on.
@@ -398,9 +403,7 @@ TEST(FaultScenarios, StationStalledPastItsWatchdog) {
 
 TEST(FaultScenarios, CorruptedAndDuplicatedFrames) {
   Scenario sc(static_cast<int>(kW1));
-  ASSERT_TRUE(sc.ready());
-  ASSERT_TRUE(sc.start_default_job());
-  ASSERT_TRUE(sc.wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s));
+  ASSERT_TRUE(sc.run_default_job_a_few_steps());
   const std::uint64_t rejected0 = Scenario::rejected(sc.link_metrics(sc.metrics()));
   // Duplicates each way: duplicated replies are stale, duplicated requests are answered twice.
   for (Direction d : {Direction::kToClient, Direction::kToTarget}) {
@@ -436,9 +439,7 @@ TEST(FaultScenarios, ReorderedFrames) {
   // TCP keeps order, but a faulty gateway between cell and station may not: chunks are swapped in
   // pairs each way. Replies are matched by transaction id, so an overtaken reply is stale or late.
   Scenario sc(static_cast<int>(kW1));
-  ASSERT_TRUE(sc.ready());
-  ASSERT_TRUE(sc.start_default_job());
-  ASSERT_TRUE(sc.wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s));
+  ASSERT_TRUE(sc.run_default_job_a_few_steps());
   sc.inject_each_way([&](Direction d) {
     sc.proxy().reorder(d, 20);
     std::this_thread::sleep_for(300ms);
@@ -463,9 +464,7 @@ TEST(FaultScenarios, ReorderedFrames) {
 
 TEST(FaultScenarios, RepliesDelayedBeyondTheirDeadline) {
   Scenario sc(static_cast<int>(kW1));
-  ASSERT_TRUE(sc.ready());
-  ASSERT_TRUE(sc.start_default_job());
-  ASSERT_TRUE(sc.wait([](const json& s) { return job_running(s) && s["job"]["step"].get<int>() >= 5; }, 5s));
+  ASSERT_TRUE(sc.run_default_job_a_few_steps());
   const json m0 = sc.metrics();
   // Within the deadline: the loop slows down (overruns), nothing fails.
   sc.proxy().delay(Direction::kToClient, 20ms);
