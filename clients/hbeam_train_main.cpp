@@ -1,5 +1,6 @@
-// hbeam-train: trains rMAPPO or MAPPO on the work cell environment and writes a model file, a CSV log
-// of every iteration and periodic checkpoints; --sweep runs the paper's figure 10 grid.
+// hbeam-train: trains rMAPPO, MAPPO, MADDPG or MASAC on the work cell environment and writes a model file,
+// a CSV log of every iteration, a JSON note of the run and periodic checkpoints; --sweep runs the paper's
+// figure 10 grid.
 
 #include <chrono>
 #include <cmath>
@@ -7,6 +8,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <optional>
 #include <sstream>
 #include <string>
@@ -15,29 +17,46 @@
 #include "cli_args.hpp"
 #include "hbeam/policy/mappo_trainer.hpp"
 #include "hbeam/policy/model_file.hpp"
+#include "hbeam/policy/off_policy_trainer.hpp"
+#include <nlohmann/json.hpp>
 
 namespace {
 
 using hbeam::policy::IterationStats;
 using hbeam::policy::MappoTrainer;
+using hbeam::policy::OffPolicyAlgorithm;
+using hbeam::policy::OffPolicyConfig;
+using hbeam::policy::OffPolicyTrainer;
 using hbeam::policy::TrainerConfig;
 
 constexpr const char* kUsage =
-    "usage: hbeam-train --algo rmappo|mappo [--plates A-B] [--seed S] [--out FILE] [--steps N]\n"
+    "usage: hbeam-train --algo rmappo|mappo|maddpg|masac [--plates A-B] [--seed S] [--out FILE] [--steps N]\n"
     "                   [--log FILE] [--envs N] [--threads T] [--lr X] [--critic-lr X] [--clip E]\n"
     "                   [--entropy X] [--epochs K] [--mini-batches M] [--hidden H] [--adam]\n"
     "                   [--eval-every K] [--eval-jobs N] [--checkpoint-every K] [--cell FILE]\n"
     "                   [--init MODEL] [--imitate K]\n"
-    "                   [--quiet]\n"
+    "                   [--batch N] [--buffer N] [--warmup N] [--update-every N] [--tau X] [--gamma X]\n"
+    "                   [--alpha X] [--reward-scale X] [--noise X] [--critic-hidden H] [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
     "  --steps N       environment steps to train for (default 2000000)\n"
     "  --out FILE      model file (default models/<algo>.hbm); the best validated model is kept\n"
-    "  --log FILE      CSV log of every iteration (default <out>.csv)\n"
+    "  --log FILE      CSV log of every iteration (default <out>.csv); <out>.json notes the run\n"
     "  --threads T     worker threads; 1 makes a run deterministic for its seed (default 2)\n"
     "  --init MODEL    continue from a model file (a curriculum stage); optimiser state restarts\n"
     "  --eval-jobs N   validation jobs per plate count; the best validated model is the one written\n"
     "  --imitate K     the first K iterations clone the lowest-first rule (DAgger: the rule drives a\n"
     "                  share of the steps falling from all to none) instead of PPO; PPO follows\n"
+    "  maddpg, masac (off-policy; --lr, --critic-lr, --hidden, --envs, --eval-* apply too):\n"
+    "  --batch N       transitions per gradient update (default 256)\n"
+    "  --buffer N      replay capacity in joint transitions (default 200000)\n"
+    "  --warmup N      first N steps take uniform random actions, no update (default 10000)\n"
+    "  --update-every N  environment steps per gradient update (default 32)\n"
+    "  --tau X         target soft-update rate (default 0.005)\n"
+    "  --gamma X       discount (default 0.99 off-policy, 0.995 rmappo/mappo)\n"
+    "  --alpha X       MASAC initial temperature, tuned automatically after (default 0.1)\n"
+    "  --reward-scale X  reward multiplier for the critic (default 0.1)\n"
+    "  --noise X       MADDPG exploration noise std (default 0.1)\n"
+    "  --critic-hidden H  critic width (default 128)\n"
     "  --sweep         initial learning rate x clip epsilon grid, several seeds, reporting the mean\n"
     "                  reward of the last 10 iterations (the paper's figure 10)\n";
 
@@ -48,6 +67,7 @@ constexpr const char* kUsage =
 
 struct Options {
   TrainerConfig config;
+  OffPolicyConfig off;
   std::string algo = "rmappo";
   std::optional<std::string> out;
   std::optional<std::string> log;
@@ -57,11 +77,18 @@ struct Options {
   bool sweep = false;
   int seeds = 3;
   bool quiet = false;
+  std::optional<double> gamma;      // given explicitly
+  std::optional<double> actor_lr;   // given explicitly
+  std::optional<double> critic_lr;  // given explicitly
+  std::optional<int> hidden;        // given explicitly
+  std::vector<std::string> argv;    // the command line, for the run's note
+  [[nodiscard]] bool off_policy() const { return algo == "maddpg" || algo == "masac"; }
 };
 
 Options parse(int argc, char** argv) {
   Options o;
   std::vector<std::string> args(argv + 1, argv + argc);
+  o.argv.assign(argv, argv + argc);
   for (std::size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     auto value = [&]() -> const std::string& {
@@ -70,8 +97,8 @@ Options parse(int argc, char** argv) {
     };
     if (a == "--algo") {
       o.algo = value();
-      if (o.algo != "rmappo" && o.algo != "mappo")
-        fail("--algo takes rmappo or mappo (got '" + o.algo + "')");
+      if (o.algo != "rmappo" && o.algo != "mappo" && o.algo != "maddpg" && o.algo != "masac")
+        fail("--algo takes rmappo, mappo, maddpg or masac (got '" + o.algo + "')");
     } else if (a == "--plates") {
       const auto range = hbeam::cli::parse_plates(value(), "--plates", hbeam::sim::kMaxPlates);
       o.config.min_plates = range.min;
@@ -96,8 +123,11 @@ Options parse(int argc, char** argv) {
     } else if (a == "--lr") {
       o.config.actor_lr = hbeam::cli::parse_number(value(), "--lr");
       o.config.critic_lr = o.config.actor_lr;
+      o.actor_lr = o.config.actor_lr;
+      o.critic_lr = o.config.actor_lr;
     } else if (a == "--critic-lr") {
       o.config.critic_lr = hbeam::cli::parse_number(value(), "--critic-lr");
+      o.critic_lr = o.config.critic_lr;
     } else if (a == "--clip") {
       o.config.clip_eps = hbeam::cli::parse_number(value(), "--clip");
     } else if (a == "--entropy") {
@@ -108,6 +138,7 @@ Options parse(int argc, char** argv) {
       o.config.mini_batches = static_cast<int>(hbeam::cli::parse_whole(value(), "--mini-batches", 1, 1000));
     } else if (a == "--hidden") {
       o.config.hidden = static_cast<int>(hbeam::cli::parse_whole(value(), "--hidden", 1, 1024));
+      o.hidden = o.config.hidden;
     } else if (a == "--adam") {
       o.config.adam = true;
     } else if (a == "--eval-every") {
@@ -124,6 +155,26 @@ Options parse(int argc, char** argv) {
       o.sweep = true;
     } else if (a == "--seeds") {
       o.seeds = static_cast<int>(hbeam::cli::parse_whole(value(), "--seeds", 1, 100));
+    } else if (a == "--batch") {
+      o.off.batch_size = static_cast<int>(hbeam::cli::parse_whole(value(), "--batch", 1, 65'536));
+    } else if (a == "--buffer") {
+      o.off.buffer_capacity = static_cast<std::int64_t>(hbeam::cli::parse_whole(value(), "--buffer", 1, 10'000'000));
+    } else if (a == "--warmup") {
+      o.off.warmup_steps = static_cast<std::int64_t>(hbeam::cli::parse_whole(value(), "--warmup", 0, 1ULL << 40));
+    } else if (a == "--update-every") {
+      o.off.update_every = static_cast<int>(hbeam::cli::parse_whole(value(), "--update-every", 1, 1'000'000));
+    } else if (a == "--tau") {
+      o.off.tau = hbeam::cli::parse_number(value(), "--tau");
+    } else if (a == "--gamma") {
+      o.gamma = hbeam::cli::parse_number(value(), "--gamma");
+    } else if (a == "--alpha") {
+      o.off.initial_alpha = hbeam::cli::parse_number(value(), "--alpha");
+    } else if (a == "--reward-scale") {
+      o.off.reward_scale = hbeam::cli::parse_number(value(), "--reward-scale");
+    } else if (a == "--noise") {
+      o.off.exploration_std = hbeam::cli::parse_number(value(), "--noise");
+    } else if (a == "--critic-hidden") {
+      o.off.critic_hidden = static_cast<int>(hbeam::cli::parse_whole(value(), "--critic-hidden", 1, 1024));
     } else if (a == "--quiet") {
       o.quiet = true;
     } else if (a == "--help" || a == "-h") {
@@ -134,6 +185,21 @@ Options parse(int argc, char** argv) {
     }
   }
   o.config.recurrent = o.algo == "rmappo";
+  if (o.gamma) o.config.gamma = *o.gamma;
+  // The off-policy learners take the shared settings from the same flags.
+  o.off.algorithm = o.algo == "maddpg" ? OffPolicyAlgorithm::maddpg : OffPolicyAlgorithm::masac;
+  o.off.min_plates = o.config.min_plates;
+  o.off.max_plates = o.config.max_plates;
+  o.off.seed = o.config.seed;
+  o.off.envs = o.config.envs;
+  o.off.total_steps = o.config.total_steps;
+  o.off.threads = o.config.threads;
+  o.off.eval_every = o.config.eval_every;
+  o.off.eval_jobs = o.config.eval_jobs;
+  if (o.actor_lr) o.off.actor_lr = *o.actor_lr;
+  if (o.critic_lr) o.off.critic_lr = *o.critic_lr;
+  if (o.hidden) o.off.hidden = *o.hidden;
+  if (o.gamma) o.off.gamma = *o.gamma;
   return o;
 }
 
@@ -148,7 +214,7 @@ void csv_header(std::ostream& out) {
   out << "iteration,env_steps,episodes,mean_episode_reward,success_rate,makespan_over_lb,policy_loss,value_"
          "loss,"
          "entropy,approx_kl,clip_fraction,grad_norm,actor_lr,steps_per_second,eval_makespan_over_lb,"
-         "eval_success_rate,imitation\n";
+         "eval_success_rate,imitation,temperature\n";
 }
 
 void csv_row(std::ostream& out, const IterationStats& s) {
@@ -161,16 +227,45 @@ void csv_row(std::ostream& out, const IterationStats& s) {
   } else {
     out << ',';
   }
-  out << ',' << (s.imitation ? 1 : 0) << '\n';
+  out << ',' << (s.imitation ? 1 : 0) << ',' << s.temperature << '\n';
   out.flush();
+}
+
+// The trainer of the chosen algorithm.
+std::unique_ptr<hbeam::policy::Trainer> make_trainer(const Options& o, const hbeam::sim::CellParams& params) {
+  if (o.off_policy()) {
+    if (o.init) fail("--init continues rmappo or mappo runs only");
+    return std::make_unique<OffPolicyTrainer>(o.off, params);
+  }
+  auto trainer = std::make_unique<MappoTrainer>(o.config, params);
+  if (o.init) trainer->load(hbeam::policy::load_model(*o.init));
+  return trainer;
+}
+
+// The run's note next to the model: what was run, on what budget, in how long.
+void write_note(const Options& o, const std::string& out_path, const IterationStats& last, double seconds,
+                bool done) {
+  nlohmann::json note;
+  note["algo"] = o.algo;
+  note["argv"] = o.argv;
+  note["seed"] = o.config.seed;
+  note["plates"] = {o.config.min_plates, o.config.max_plates};
+  note["env_steps"] = last.env_steps;
+  note["iterations"] = last.iteration;
+  note["wall_seconds"] = seconds;
+  note["threads"] = o.config.threads;
+  note["finished"] = done;
+  std::ofstream f(out_path + ".json");
+  if (!f) fail("cannot write " + out_path + ".json");
+  f << note.dump(2) << "\n";
 }
 
 // Trains one configuration; returns the per-iteration stats.
 std::vector<IterationStats> train(const Options& o, const hbeam::sim::CellParams& params,
                                   const std::string& out_path, std::ostream* csv,
                                   std::ostream* groups_csv = nullptr) {
-  MappoTrainer trainer(o.config, params);
-  if (o.init) trainer.load(hbeam::policy::load_model(*o.init));
+  const auto owned = make_trainer(o, params);
+  hbeam::policy::Trainer& trainer = *owned;
   std::vector<IterationStats> history;
   const auto start = std::chrono::steady_clock::now();
   const int total = trainer.total_iterations();
@@ -201,11 +296,16 @@ std::vector<IterationStats> train(const Options& o, const hbeam::sim::CellParams
     if (!out_path.empty() && o.checkpoint_every > 0 && s.iteration % o.checkpoint_every == 0) {
       hbeam::policy::save_model(trainer.model(), out_path + ".ckpt");
       hbeam::policy::save_model(trainer.best_model(), out_path);
+      write_note(o, out_path, s, elapsed, false);
     }
   }
   if (!out_path.empty()) {
     hbeam::policy::save_model(trainer.model(), out_path + ".ckpt");
     hbeam::policy::save_model(trainer.best_model(), out_path);
+    if (!history.empty()) {
+      write_note(o, out_path, history.back(),
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), true);
+    }
   }
   return history;
 }
@@ -269,6 +369,10 @@ int main(int argc, char** argv) {
   }
   try {
     o.config.validate();
+    if (o.off_policy()) {
+      if (o.sweep) fail("--sweep is the rmappo/mappo grid of figure 10");
+      o.off.validate();
+    }
     const auto params = o.cell ? hbeam::sim::CellParams::from_file(*o.cell) : hbeam::sim::CellParams{};
     if (o.sweep) return run_sweep(o, params);
     const std::string out = o.out.value_or("models/" + o.algo + ".hbm");

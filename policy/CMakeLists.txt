@@ -9,6 +9,11 @@ hbeam_add_module(policy
     src/losses.cpp
     src/mappo_trainer.cpp
     src/model_file.cpp
+    src/off_policy_trainer.cpp
+    src/q_network.cpp
+    src/replay_buffer.cpp
+    src/squashed_gaussian.cpp
+    src/training_common.cpp
     src/networks.cpp
     src/optimizers.cpp
     src/rng.cpp

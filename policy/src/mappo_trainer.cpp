@@ -5,11 +5,9 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <map>
 #include <numbers>
 #include <optional>
 #include <stdexcept>
-#include <thread>
 
 #include "hbeam/policy/advantage.hpp"
 #include "hbeam/policy/learned_controller.hpp"
@@ -23,10 +21,13 @@
 #include "hbeam/sim/job_generator.hpp"
 #include "hbeam/sim/lowest_first_policy.hpp"
 #include "hbeam/sim/observation.hpp"
+#include "training_common.hpp"
 
 namespace hbeam::policy {
 namespace {
 
+using detail::EpisodeRecord;
+using detail::parallel_for;
 using Matf = Mat<float>;
 using Vecf = Vec<float>;
 
@@ -35,24 +36,6 @@ constexpr Index kWelders = static_cast<Index>(sim::kWelderCount);
 constexpr Index kObsG = static_cast<Index>(sim::kGripperObservationSize);
 constexpr Index kObsW = static_cast<Index>(sim::kWelderObservationSize);
 constexpr Index kState = static_cast<Index>(sim::kGlobalStateSize);
-
-// Runs fn(0..n-1) on up to `threads` threads; fn(i) for different i must not share state.
-template <typename Fn>
-void parallel_for(unsigned threads, Index n, Fn fn) {
-  if (threads <= 1 || n <= 1) {
-    for (Index i = 0; i < n; ++i) fn(i);
-    return;
-  }
-  std::vector<std::thread> pool;
-  const Index workers = std::min<Index>(static_cast<Index>(threads), n);
-  for (Index w = 1; w < workers; ++w) {
-    pool.emplace_back([&, w] {
-      for (Index i = w; i < n; i += workers) fn(i);
-    });
-  }
-  for (Index i = 0; i < n; i += workers) fn(i);
-  for (auto& t : pool) t.join();
-}
 
 TrunkConfig trunk_config(const TrainerConfig& c, Index input_dim) {
   TrunkConfig t;
@@ -111,14 +94,6 @@ class Optimizer {
  private:
   std::optional<Adam<float>> adam_;
   std::optional<RmsProp<float>> rms_;
-};
-
-struct EpisodeRecord {
-  std::size_t plates = 0;
-  bool success = false;
-  int makespan = 0;
-  int lb = 0;
-  double reward = 0.0;
 };
 
 // One environment with its noise, its job stream and the bookkeeping of its current episode.
@@ -271,9 +246,7 @@ struct MappoTrainer::Impl {
   }
 
   void new_episode(EnvSlot& slot) {
-    const std::uint64_t span = config.max_plates - config.min_plates + 1;
-    const std::size_t n = config.min_plates + static_cast<std::size_t>(slot.rng.next_u64() % span);
-    slot.env.reset(sim::generate_job(n, slot.rng.next_u64(), params));
+    slot.env.reset(detail::random_training_job(params, config.min_plates, config.max_plates, slot.rng));
     slot.episode_reward = 0.0;
     slot.episode_start = true;
   }
@@ -575,9 +548,7 @@ struct MappoTrainer::Impl {
   }
 
   std::vector<sim::GroupStats> validate(const Model& model) const {
-    return sim::evaluate_jobs(
-        params, validation_jobs, [&model] { return std::make_unique<LearnedController>(model); },
-        config.threads);
+    return detail::validate_model(params, validation_jobs, model, config.threads);
   }
 
   IterationStats iterate() {
@@ -653,50 +624,15 @@ struct MappoTrainer::Impl {
     critic.update_input_stats(state);
     sync_workers();
 
-    double reward_sum = 0.0, makespan = 0.0, lb = 0.0;
-    int successes = 0;
-    for (const auto& list : finished) {
-      for (const auto& ep : list) {
-        ++stats.episodes;
-        reward_sum += ep.reward;
-        makespan += ep.makespan;
-        lb += ep.lb;
-        successes += ep.success ? 1 : 0;
-      }
-    }
-    std::map<std::size_t, std::array<double, 5>> per_group;  // episodes, reward, makespan, lb, successes
-    for (const auto& list : finished) {
-      for (const auto& ep : list) {
-        auto& g = per_group[ep.plates];
-        g[0] += 1.0;
-        g[1] += ep.reward;
-        g[2] += ep.makespan;
-        g[3] += ep.lb;
-        g[4] += ep.success ? 1.0 : 0.0;
-      }
-    }
-    for (const auto& [plates, g] : per_group) {
-      stats.groups.push_back({plates, static_cast<int>(g[0]), g[1] / g[0], g[2] / g[3], g[4] / g[0]});
-    }
-    stats.mean_episode_reward =
-        stats.episodes > 0 ? reward_sum / stats.episodes : std::numeric_limits<double>::quiet_NaN();
-    stats.success_rate = stats.episodes > 0 ? static_cast<double>(successes) / stats.episodes : 0.0;
-    stats.makespan_over_lb = lb > 0 ? makespan / lb : std::numeric_limits<double>::quiet_NaN();
+    detail::summarize_episodes(finished, stats);
     stats.env_steps = env_steps;
 
     if (config.eval_every > 0 && (iteration % config.eval_every == 0 || finished_run())) {
       const Model current = snapshot();
-      const auto groups = validate(current);
-      double ms = 0.0, l = 0.0, ok = 0.0, jobs = 0.0;
-      for (const auto& g : groups) {
-        ms += g.mean_makespan_steps * static_cast<double>(g.jobs);
-        l += g.mean_lb_steps * static_cast<double>(g.jobs);
-        ok += static_cast<double>(g.successes);
-        jobs += static_cast<double>(g.jobs);
-      }
+      const detail::ValidationScore v = detail::score(validate(current));
       stats.evaluated = true;
-      stats.eval_makespan_over_lb = ms / l;
-      stats.eval_success_rate = ok / jobs;
+      stats.eval_makespan_over_lb = v.makespan_over_lb;
+      stats.eval_success_rate = v.success_rate;
       if (stats.eval_makespan_over_lb < best_score) {
         best_score = stats.eval_makespan_over_lb;
         best = current;

@@ -365,6 +365,7 @@ std::vector<std::uint8_t> serialize_model(const Model& model) {
     w.f64(a.config.log_std_init);
     w.f64(a.config.log_std_min);
     w.f64(a.config.log_std_max);
+    w.u32(a.config.squash ? kOutputTanh : kOutputMean);
     write_stats(w, a.input_stats);
     write_parameters(w, a.parameters);
   }
@@ -412,9 +413,9 @@ Model parse_model(std::span<const std::uint8_t> bytes,
   Reader header(bytes, kHeaderSize);
   header.seek(sizeof kModelMagic);
   const std::uint32_t version = header.u32("format version");
-  if (version != kModelFormatVersion) {
-    throw ModelError("unsupported format version " + std::to_string(version) +
-                     " (this build reads version " + std::to_string(kModelFormatVersion) + ")");
+  if (version < kOldestModelFormatVersion || version > kModelFormatVersion) {
+    throw ModelError("unsupported format version " + std::to_string(version) + " (this build reads versions " +
+                     std::to_string(kOldestModelFormatVersion) + " to " + std::to_string(kModelFormatVersion) + ")");
   }
   const std::uint32_t obs_layout = header.u32("observation layout version");
   const std::uint64_t length = header.u64("file length");
@@ -465,6 +466,13 @@ Model parse_model(std::span<const std::uint8_t> bytes,
     a.config.log_std_init = r.f64("log_std_init");
     a.config.log_std_min = r.f64("log_std_min");
     a.config.log_std_max = r.f64("log_std_max");
+    if (version >= 2) {
+      const std::uint32_t output = r.u32("output");
+      if (output != kOutputMean && output != kOutputTanh) {
+        r.fail("output " + std::to_string(output) + " is neither the mean (0) nor tanh of it (1)");
+      }
+      a.config.squash = output == kOutputTanh;
+    }
     const Index expected = checked_count(a.config, where);
     a.input_stats = read_stats(r, a.config.trunk.input_dim);
     a.parameters = read_parameters(r, expected);

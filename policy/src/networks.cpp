@@ -299,9 +299,23 @@ void Actor<T>::backward(const MatCRef<T>& actions, const Vec<T>& d_log_prob,
 }
 
 template <typename T>
+void Actor<T>::backward_mean(const MatCRef<T>& d_mean, const Vec<T>* d_log_std) {
+  if (d_mean.rows() != out_.mean.rows() || d_mean.cols() != out_.mean.cols() ||
+      (d_log_std != nullptr && d_log_std->size() != out_.mean.rows())) {
+    throw std::invalid_argument("Actor::backward_mean: shapes do not match the last forward");
+  }
+  Mat<T> d_features;
+  head_.backward_mean(trunk_.features(), d_mean, d_log_std, &d_features);
+  trunk_.backward(d_features);
+}
+
+template <typename T>
 void Actor<T>::step(const T* obs, const T* h_in, T* h_out, T* mean, T* workspace) const noexcept {
   const T* features = trunk_.step(obs, h_in, h_out, workspace);
   head_.apply_mean(features, mean);
+  if (config_.squash) {
+    for (Index i = 0; i < head_.action_dim(); ++i) mean[i] = std::tanh(mean[i]);
+  }
 }
 
 // ---------------------------------------------------------------------------- Critic

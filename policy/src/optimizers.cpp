@@ -84,6 +84,13 @@ T clip_grad_norm(std::span<T> grads, T max_norm) noexcept {
   return static_cast<T>(norm);
 }
 
+template <typename T>
+void soft_update(std::span<const T> source, std::span<T> target, T tau) {
+  if (source.size() != target.size()) throw std::invalid_argument("soft_update: sizes differ");
+  if (!(tau >= T(0) && tau <= T(1))) throw std::invalid_argument("soft_update: tau must be in [0, 1]");
+  for (std::size_t i = 0; i < source.size(); ++i) target[i] += tau * (source[i] - target[i]);
+}
+
 LinearLrSchedule::LinearLrSchedule(double initial, double final_lr, std::int64_t total_updates)
     : initial_(initial), final_(final_lr), total_(total_updates) {
   if (total_updates <= 0) throw std::invalid_argument("LinearLrSchedule: total_updates must be > 0");
@@ -100,5 +107,7 @@ template class Adam<float>;
 template class Adam<double>;
 template float clip_grad_norm<float>(std::span<float>, float) noexcept;
 template double clip_grad_norm<double>(std::span<double>, double) noexcept;
+template void soft_update<float>(std::span<const float>, std::span<float>, float);
+template void soft_update<double>(std::span<const double>, std::span<double>, double);
 
 }  // namespace hbeam::policy

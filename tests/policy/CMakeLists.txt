@@ -10,7 +10,11 @@ hbeam_add_test(test_policy
     test_model_file.cpp
     test_actor_runtime.cpp
     test_trainer.cpp
+    test_off_policy.cpp
   LIBS hbeam::policy)
 
 # Separate binary: it replaces the global operator new and malloc to count allocations.
 hbeam_add_test(test_policy_alloc SOURCES test_runtime_alloc.cpp LIBS hbeam::policy)
+
+# The shipped models, read by the format-compatibility test.
+target_compile_definitions(test_policy PRIVATE HBEAM_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")

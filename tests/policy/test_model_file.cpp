@@ -44,7 +44,8 @@ struct FirstActorOffsets {
   static constexpr std::size_t kInputDim = kName + 4 + 7;
   static constexpr std::size_t kActivation = kInputDim + 4 + 4 + 2 * 4 + 1;
   static constexpr std::size_t kActionDim = kActivation + 3 + 4;
-  static constexpr std::size_t kStats = kActionDim + 4 + 24;
+  static constexpr std::size_t kOutput = kActionDim + 4 + 24;  // after the three f64 log-std bounds
+  static constexpr std::size_t kStats = kOutput + 4;
   static constexpr std::size_t kParamCount = kStats + 8 + 16 * test::kGripperObs;
   static constexpr std::size_t kParams = kParamCount + 8;
 };
@@ -165,8 +166,8 @@ TEST(ModelFile, RefusesWrongMagicVersionAndLayout) {
   magic[0] = 'X';
   EXPECT_NE(parse_error(magic).find("bad magic"), std::string::npos);
   Bytes version = good;
-  put_u32(version, 8, 2);
-  EXPECT_EQ(parse_error(version), "unsupported format version 2 (this build reads version 1)");
+  put_u32(version, 8, 3);
+  EXPECT_EQ(parse_error(version), "unsupported format version 3 (this build reads versions 1 to 2)");
   EXPECT_EQ(parse_error(good, 4),
             "observation layout version 3 does not match the expected version 4");
   EXPECT_EQ(parse_error(good, 3), "(accepted)");
@@ -188,6 +189,11 @@ TEST(ModelFile, RefusesInconsistentContentEvenWithAValidChecksum) {
           std::bit_cast<std::uint32_t>(std::numeric_limits<float>::quiet_NaN()));
   fix_crc(nan);
   EXPECT_EQ(parse_error(nan), "actor 'gripper': non-finite parameter at index 5");
+
+  Bytes output = good;
+  put_u32(output, FirstActorOffsets::kOutput, 2);
+  fix_crc(output);
+  EXPECT_EQ(parse_error(output), "actor 'gripper': output 2 is neither the mean (0) nor tanh of it (1)");
 
   Bytes act = good;
   act[FirstActorOffsets::kActivation] = 7;

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "hbeam/policy/model_file.hpp"
+#include "hbeam/policy/trainer.hpp"
 #include "hbeam/sim/cell_params.hpp"
 #include "hbeam/sim/evaluation.hpp"
 
@@ -46,44 +47,12 @@ struct TrainerConfig {
   void validate() const;
 };
 
-/// Episodes of one plate count that ended in an iteration.
-struct GroupEpisodes {
-  std::size_t plates = 0;       ///< Plates per job.
-  int episodes = 0;             ///< Episodes that ended.
-  double mean_reward = 0;       ///< Their mean team return.
-  double makespan_over_lb = 0;  ///< Sum of makespans (cap for failed) over sum of LBs.
-  double success_rate = 0;      ///< Share that succeeded.
-};
-
-/// What one iteration did.
-struct IterationStats {
-  int iteration = 0;                  ///< 1-based.
-  std::int64_t env_steps = 0;         ///< Environment steps so far.
-  int episodes = 0;                   ///< Episodes that ended in this iteration.
-  double mean_episode_reward = 0;     ///< Mean team return of those episodes (NaN if none).
-  double success_rate = 0;            ///< Of those episodes.
-  double makespan_over_lb = 0;        ///< Sum of makespans over sum of LBs of those (cap for failed).
-  double policy_loss = 0;             ///< Mean over mini-batches, both actors.
-  double value_loss = 0;              ///< Mean over mini-batches.
-  double entropy = 0;                 ///< Policy entropy.
-  double approx_kl = 0;               ///< Mean approximate KL.
-  double clip_fraction = 0;           ///< Mean clipped fraction.
-  double grad_norm = 0;               ///< Mean pre-clip actor gradient norm.
-  double actor_lr = 0;                ///< Learning rate used.
-  double steps_per_second = 0;        ///< Environment steps per wall second this iteration.
-  bool evaluated = false;             ///< Whether the mean policy was evaluated after it.
-  double eval_makespan_over_lb = 0;   ///< Validation makespan over LB (mean policy).
-  double eval_success_rate = 0;       ///< Validation success rate.
-  bool imitation = false;             ///< Whether this iteration cloned the teacher instead of PPO.
-  std::vector<GroupEpisodes> groups;  ///< The ended episodes per plate count.
-};
-
 /// The trainer. Owns the networks, the environments and the optimisers.
-class MappoTrainer {
+class MappoTrainer final : public Trainer {
  public:
   /// Builds networks and environments; throws on a bad configuration.
   MappoTrainer(const TrainerConfig& config, const sim::CellParams& params);
-  ~MappoTrainer();
+  ~MappoTrainer() override;
   MappoTrainer(const MappoTrainer&) = delete;
   MappoTrainer& operator=(const MappoTrainer&) = delete;
 
@@ -93,15 +62,15 @@ class MappoTrainer {
   void load(const Model& model);
 
   /// One iteration: collect rollouts, update, maybe evaluate.
-  IterationStats iterate();
+  IterationStats iterate() override;
   /// True once total_steps environment steps have been taken.
-  [[nodiscard]] bool finished() const noexcept;
+  [[nodiscard]] bool finished() const noexcept override;
   /// Iterations in the whole run.
-  [[nodiscard]] int total_iterations() const noexcept;
+  [[nodiscard]] int total_iterations() const noexcept override;
   /// The current networks as a model (actors "gripper" and "welder", and the critic).
-  [[nodiscard]] Model model() const;
+  [[nodiscard]] Model model() const override;
   /// The model with the best validation result so far (the current one if never evaluated).
-  [[nodiscard]] const Model& best_model() const noexcept;
+  [[nodiscard]] const Model& best_model() const noexcept override;
   /// Validation of the mean policy of a model on the trainer's validation jobs.
   [[nodiscard]] std::vector<sim::GroupStats> validate(const Model& model) const;
 

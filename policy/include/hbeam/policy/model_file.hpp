@@ -14,7 +14,8 @@
 //     u32 kind (1 actor, 2 critic); u32 name length (1..64) + name bytes
 //     trunk: u32 input_dim; u32 layer count L; u32 width[L]; u8 layer_norm; u8 activation
 //            (0 relu, 1 tanh); u8 recurrent; u8 reserved = 0; u32 rnn_hidden
-//     actor:  u32 action_dim; f64 log_std_init; f64 log_std_min; f64 log_std_max
+//     actor:  u32 action_dim; f64 log_std_init; f64 log_std_min; f64 log_std_max;
+//             u32 output (version 2 on: 0 the mean, 1 tanh of the mean; version 1 files: the mean)
 //     critic: u32 value_count
 //     input statistics: f64 count; f64 mean[input_dim]; f64 var[input_dim]
 //     critic: u32 value-norm present (0/1); if 1: u32 dim; f64 beta; f64 epsilon;
@@ -42,8 +43,14 @@ namespace hbeam::policy {
 
 /// Magic bytes at the start of every model file.
 inline constexpr char kModelMagic[8] = {'H', 'B', 'P', 'O', 'L', 'M', 'D', 'L'};
-/// Format version this build writes and reads.
-inline constexpr std::uint32_t kModelFormatVersion = 1;
+/// Format version this build writes (and the newest it reads).
+inline constexpr std::uint32_t kModelFormatVersion = 2;
+/// Oldest format version this build reads (version 1 has no actor output field).
+inline constexpr std::uint32_t kOldestModelFormatVersion = 1;
+/// Actor output field: the action is the Gaussian mean.
+inline constexpr std::uint32_t kOutputMean = 0;
+/// Actor output field: the action is tanh of the mean.
+inline constexpr std::uint32_t kOutputTanh = 1;
 /// Most actor networks one file may hold.
 inline constexpr std::uint32_t kMaxActors = 64;
 /// Longest network name.

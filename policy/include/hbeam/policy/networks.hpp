@@ -55,6 +55,7 @@ struct ActorConfig {
   double log_std_init = 0.0;  ///< initial log std of every action dimension
   double log_std_min = -5.0;  ///< log std is clamped to [log_std_min, log_std_max] ...
   double log_std_max = 2.0;   ///< ... i.e. std in [0.0067, 7.39] with the defaults
+  bool squash = false;        ///< The action is tanh(mean) (MADDPG, MASAC), not the mean itself.
 };
 
 /// Shape of a critic network.
@@ -201,10 +202,14 @@ class Actor {
   /// Accumulates gradients of L = sum_n d_log_prob[n] log_prob_n + d_entropy[n] entropy_n
   /// for the last forward.
   void backward(const MatCRef<T>& actions, const Vec<T>& d_log_prob, const Vec<T>& d_entropy);
+  /// Accumulates gradients given d(mean) (action_dim x N) and, optionally, d(clamped log std)
+  /// (action_dim) for the last forward: the off-policy trainers' reparameterised gradients.
+  void backward_mean(const MatCRef<T>& d_mean, const Vec<T>* d_log_std = nullptr);
 
   /// Scratch values step() needs.
   [[nodiscard]] Index workspace_size() const noexcept { return trunk_.workspace_size(); }
   /// Decision path, one sample: mean[action_dim] and h_out[H] from obs[input_dim] and h_in[H].
+  /// With config().squash the mean is tanh of the head's output, the deterministic action.
   /// No allocation. h_out must not alias h_in (both unused when not recurrent).
   void step(const T* obs, const T* h_in, T* h_out, T* mean, T* workspace) const noexcept;
 

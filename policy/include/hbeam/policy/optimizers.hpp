@@ -73,6 +73,11 @@ class Adam {
 template <typename T>
 T clip_grad_norm(std::span<T> grads, T max_norm) noexcept;
 
+/// Polyak averaging of target networks: target = tau * source + (1 - tau) * target, elementwise.
+/// Throws std::invalid_argument when the sizes differ or tau is outside [0, 1].
+template <typename T>
+void soft_update(std::span<const T> source, std::span<T> target, T tau);
+
 /// Linear learning-rate decay: lr(u) = initial + (final - initial) * min(u, total) / total.
 /// With final = 0 this is MAPPO's update_linear_schedule.
 class LinearLrSchedule {

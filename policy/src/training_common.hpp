@@ -1,0 +1,68 @@
+#pragma once
+// What the on-policy and off-policy trainers share: threads, training jobs, episode bookkeeping and
+// validation. Internal to the policy module.
+
+#include <algorithm>
+#include <cstddef>
+#include <thread>
+#include <vector>
+
+#include "hbeam/policy/model_file.hpp"
+#include "hbeam/policy/rng.hpp"
+#include "hbeam/policy/trainer.hpp"
+#include "hbeam/policy/types.hpp"
+#include "hbeam/sim/cell_params.hpp"
+#include "hbeam/sim/evaluation.hpp"
+#include "hbeam/sim/job.hpp"
+
+namespace hbeam::policy::detail {
+
+/// Runs fn(0..n-1) on up to `threads` threads; fn(i) for different i must not share state.
+template <typename Fn>
+void parallel_for(unsigned threads, Index n, Fn fn) {
+  if (threads <= 1 || n <= 1) {
+    for (Index i = 0; i < n; ++i) fn(i);
+    return;
+  }
+  std::vector<std::thread> pool;
+  const Index workers = std::min<Index>(static_cast<Index>(threads), n);
+  for (Index w = 1; w < workers; ++w) {
+    pool.emplace_back([&, w] {
+      for (Index i = w; i < n; i += workers) fn(i);
+    });
+  }
+  for (Index i = 0; i < n; i += workers) fn(i);
+  for (auto& t : pool) t.join();
+}
+
+/// One training episode that ended.
+struct EpisodeRecord {
+  std::size_t plates = 0;  ///< Plates of its job.
+  bool success = false;    ///< Whether it succeeded.
+  int makespan = 0;        ///< Makespan, or the step cap when it failed.
+  int lb = 0;              ///< The job's lower bound.
+  double reward = 0.0;     ///< Team return.
+};
+
+/// A random training job of min_plates..max_plates plates from the environment's own stream.
+[[nodiscard]] sim::Job random_training_job(const sim::CellParams& params, std::size_t min_plates,
+                                           std::size_t max_plates, Rng& rng);
+
+/// Fills the episode statistics of `stats` (episodes, reward, success, makespan over LB, groups).
+void summarize_episodes(const std::vector<std::vector<EpisodeRecord>>& finished, IterationStats& stats);
+
+/// Makespan over LB (sum over sum) and success rate of a validation run.
+struct ValidationScore {
+  double makespan_over_lb = 0.0;  ///< Sum of mean makespans over sum of mean LBs, job-weighted.
+  double success_rate = 0.0;      ///< Jobs done over jobs run.
+};
+
+/// Runs a model's mean policy over jobs (LearnedController) and scores it.
+[[nodiscard]] std::vector<sim::GroupStats> validate_model(const sim::CellParams& params,
+                                                          const std::vector<sim::Job>& jobs, const Model& model,
+                                                          unsigned threads);
+
+/// The score of validation groups.
+[[nodiscard]] ValidationScore score(const std::vector<sim::GroupStats>& groups) noexcept;
+
+}  // namespace hbeam::policy::detail
