@@ -14,7 +14,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CI_DEPS := clang libclang-rt-14-dev
 FUZZ_SECONDS ?= 60
 
-.PHONY: all deps configure build test sanitize demo bench plots clean
+.PHONY: all deps configure build test sanitize demo bench plots report clean
 
 all: build
 
@@ -64,6 +64,11 @@ bench: build
 # Training curves (docs/*.png) from the shipped models' CSV logs.
 plots: deps
 	gnuplot docs/plots/training.gp
+
+# The paper's comparison (docs/results.md, docs/results/*.png): the fixed policy, the planner and the
+# shipped models on the same seeded jobs, with the models' training budgets and curves.
+report: build
+	$(BUILD)/bin/hbeam-report
 
 clean:
 	rm -rf $(BUILD)

@@ -34,3 +34,11 @@ target_link_libraries(hbeamctl PRIVATE hbeam::station nlohmann_json::nlohmann_js
 # hbeam-twin: the digital-twin client of hbeamd's twin stream (Asio from the station headers, no daemon internals).
 add_executable(hbeam-twin hbeam_twin_main.cpp)
 target_link_libraries(hbeam-twin PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)
+
+# hbeam-report: the paper's comparison (docs/results.md and its gnuplot plots); its pure pieces are a
+# small library that tests/clients checks directly.
+add_library(hbeam_report_data STATIC report_data.cpp)
+target_include_directories(hbeam_report_data PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(hbeam_report_data PRIVATE nlohmann_json::nlohmann_json hbeam::options)
+add_executable(hbeam-report hbeam_report_main.cpp)
+target_link_libraries(hbeam-report PRIVATE hbeam_report_data hbeam::policy hbeam::sim hbeam::options)

@@ -3,9 +3,7 @@
 
 #include <cstdio>
 #include <cstdlib>
-#include <filesystem>
 #include <iostream>
-#include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -13,11 +11,8 @@
 #include <vector>
 
 #include "cli_args.hpp"
-#include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/sim/evaluation.hpp"
-#include "hbeam/sim/fixed_policy.hpp"
-#include "hbeam/sim/lowest_first_policy.hpp"
-#include "hbeam/sim/planner.hpp"
+#include "policy_choice.hpp"
 
 namespace {
 
@@ -90,20 +85,6 @@ Options parse(int argc, char** argv) {
   return o;
 }
 
-hbeam::sim::ControllerFactory make_factory(const std::string& policy) {
-  if (policy == "fixed") return [] { return std::make_unique<hbeam::sim::FixedPolicy>(); };
-  if (policy == "lowest-first") return [] { return std::make_unique<hbeam::sim::LowestFirstPolicy>(); };
-  if (policy == "planner") return [] { return std::make_unique<hbeam::sim::Planner>(); };
-  if (!std::filesystem::exists(policy))
-    fail("--policy '" + policy + "' is neither fixed, lowest-first, planner nor a model file");
-  // Load (and fully check) once here, so that a bad file is one clear error; each thread then gets
-  // its own controller built from the checked model.
-  const auto model = std::make_shared<hbeam::policy::Model>(hbeam::policy::load_model(policy));
-  const std::string name = hbeam::policy::algorithm_name(*model);
-  (void)hbeam::policy::LearnedController(*model, name);
-  return [model, name] { return std::make_unique<hbeam::policy::LearnedController>(*model, name); };
-}
-
 void print_table(const std::string& policy, const std::vector<GroupStats>& groups) {
   std::printf("policy: %s\n", policy.c_str());
   std::printf("%6s %6s %8s %10s %9s %9s %8s %9s %10s\n", "plates", "jobs", "success", "makespan", "seconds",
@@ -153,7 +134,7 @@ int main(int argc, char** argv) {
       }
       jobs = hbeam::sim::standard_jobs(params, o.min_plates, o.max_plates, o.jobs, o.seed);
     }
-    const auto factory = make_factory(o.policy);
+    const auto factory = hbeam::cli::policy_factory(o.policy, "--policy");
     const auto groups = hbeam::sim::evaluate_jobs(params, jobs, factory, o.threads);
     if (o.json) {
       print_json(o.policy, groups);

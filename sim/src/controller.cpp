@@ -8,16 +8,18 @@
 
 namespace hbeam::sim {
 
-EpisodeResult run_episode(Environment& env, Controller& controller, const Job& job) {
+EpisodeResult run_episode(Environment& env, Controller& controller, const Job& job, double* team_return) {
   env.reset(job);
   controller.reset(env.params(), env.job(), env.state());
   Actions actions{};
+  double sum = 0.0;
   // step() ends the episode by max_steps at the latest, so this loop is bounded.
   while (!env.done()) {
     actions.fill(0.0);
     controller.decide(env.params(), env.job(), env.state(), actions);
-    (void)env.step(actions);
+    sum += env.step(actions).team_reward;
   }
+  if (team_return != nullptr) *team_return = sum;
   return env.result();
 }
 

@@ -10,6 +10,16 @@
 
 namespace hbeam::sim {
 
+namespace {
+
+/// An episode's outcome with its team return beside it.
+struct ScoredEpisode {
+  EpisodeResult result;
+  double team_reward = 0.0;
+};
+
+}  // namespace
+
 std::vector<Job> standard_jobs(const CellParams& params, std::size_t min_plates, std::size_t max_plates,
                                std::size_t jobs_per_group, std::uint64_t seed) {
   std::vector<Job> jobs;
@@ -22,7 +32,7 @@ std::vector<Job> standard_jobs(const CellParams& params, std::size_t min_plates,
 
 std::vector<GroupStats> evaluate_jobs(const CellParams& params, const std::vector<Job>& jobs,
                                       const ControllerFactory& factory, unsigned threads) {
-  std::vector<EpisodeResult> results(jobs.size());
+  std::vector<ScoredEpisode> results(jobs.size());
   threads = std::max(1u, std::min<unsigned>(threads, static_cast<unsigned>(jobs.size())));
   // Environments and controllers are made here, so that bad parameters throw before any thread starts.
   std::vector<Environment> envs(threads, Environment(params));
@@ -33,7 +43,7 @@ std::vector<GroupStats> evaluate_jobs(const CellParams& params, const std::vecto
   auto worker = [&](unsigned t) {
     try {
       for (std::size_t i = next++; i < jobs.size(); i = next++)
-        results[i] = run_episode(envs[t], *controllers[t], jobs[i]);
+        results[i].result = run_episode(envs[t], *controllers[t], jobs[i], &results[i].team_reward);
     } catch (...) {
       errors[t] = std::current_exception();
       next = jobs.size();
@@ -49,7 +59,7 @@ std::vector<GroupStats> evaluate_jobs(const CellParams& params, const std::vecto
 
   std::map<std::size_t, GroupStats> groups;
   for (std::size_t i = 0; i < jobs.size(); ++i) {
-    const EpisodeResult& r = results[i];
+    const EpisodeResult& r = results[i].result;
     GroupStats& g = groups[jobs[i].size()];
     g.plates = jobs[i].size();
     ++g.jobs;
@@ -60,6 +70,7 @@ std::vector<GroupStats> evaluate_jobs(const CellParams& params, const std::vecto
     g.mean_makespan_steps += makespan;
     g.mean_lb_steps += r.lb_steps;
     g.mean_wait_steps += r.wait_steps;
+    g.mean_team_reward += results[i].team_reward;
   }
   std::vector<GroupStats> out;
   for (auto& [plates, g] : groups) {
@@ -68,6 +79,7 @@ std::vector<GroupStats> evaluate_jobs(const CellParams& params, const std::vecto
     g.mean_makespan_seconds = g.mean_makespan_steps * params.dt;
     g.mean_lb_steps /= n;
     g.mean_wait_steps /= n;
+    g.mean_team_reward /= n;
     g.makespan_over_lb = g.mean_makespan_steps / g.mean_lb_steps;
     out.push_back(std::move(g));
   }

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "hbeam/sim/cell_rules.hpp"
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/fixed_policy.hpp"
@@ -143,6 +145,34 @@ TEST(Evaluation, ResultsDoNotDependOnThreads) {
       p, jobs, [] { return std::make_unique<Planner>(); }, 2);
   ASSERT_EQ(one.size(), two.size());
   for (std::size_t i = 0; i < one.size(); ++i) EXPECT_EQ(one[i].makespans, two[i].makespans);
+}
+
+TEST(Evaluation, MeanTeamRewardIsTheEpisodesSummedTeamReward) {
+  const CellParams p;
+  const auto jobs = standard_jobs(p, 6, 6, 4, 11);
+  double expected = 0.0;
+  for (const auto& job : jobs) {
+    Environment env(p);
+    FixedPolicy fixed;
+    env.reset(job);
+    fixed.reset(p, job, env.state());
+    Actions a{};
+    while (!env.done()) {
+      a.fill(0.0);
+      fixed.decide(p, job, env.state(), a);
+      expected += env.step(a).team_reward;
+    }
+  }
+  expected /= static_cast<double>(jobs.size());
+  const auto groups = evaluate_jobs(p, jobs, [] { return std::make_unique<FixedPolicy>(); }, 2);
+  ASSERT_EQ(groups.size(), 1u);
+  EXPECT_NEAR(groups[0].mean_team_reward, expected, 1e-9 * std::abs(expected));
+  // A scheduler that never moves earns less than one that finishes the same jobs.
+  const auto still = evaluate_jobs(p, jobs, [] {
+    return std::make_unique<testing::ScriptedController>(
+        [](const CellParams&, const Job&, const CellState&, Actions& a) { a.fill(0.0); });
+  });
+  EXPECT_LT(still[0].mean_team_reward, groups[0].mean_team_reward);
 }
 
 TEST(Evaluation, FailedJobsCountAtTheCap) {

@@ -23,8 +23,10 @@ class Controller {
                       Actions& actions) noexcept = 0;
 };
 
-/// Runs one job to its end with a controller and returns the outcome.
-[[nodiscard]] EpisodeResult run_episode(Environment& env, Controller& controller, const Job& job);
+/// Runs one job to its end with a controller and returns the outcome; when team_return is given, it
+/// receives the episode's summed team reward.
+[[nodiscard]] EpisodeResult run_episode(Environment& env, Controller& controller, const Job& job,
+                                        double* team_return = nullptr);
 
 }  // namespace hbeam::sim
 

@@ -22,6 +22,7 @@ struct GroupStats {
   double mean_lb_steps = 0.0;          ///< Mean lower bound.
   double makespan_over_lb = 0.0;       ///< Ratio of the means.
   double mean_wait_steps = 0.0;        ///< Mean robot waiting time.
+  double mean_team_reward = 0.0;       ///< Mean over jobs of the episode's summed team reward.
   std::vector<int> makespans;          ///< Every job's makespan (capped), in job order.
   /// Fraction of jobs that succeeded.
   [[nodiscard]] double success_rate() const noexcept {
