@@ -34,7 +34,8 @@ using hbeam::sim::GroupStats;
 constexpr const char* kUsage =
     "usage: hbeam-report [--model NAME=PATH]... [--plates A-B] [--jobs N] [--seed S] [--threads T]\n"
     "                    [--out-dir DIR] [--cell FILE]\n"
-    "  --model NAME=PATH  a learner to compare (repeatable). Default: rmappo, mappo, maddpg and masac\n"
+    "  --model NAME=PATH  a learner to compare (repeatable). Default: rmappo, mappo, rmappo_ppo, maddpg\n"
+    "                     and masac\n"
     "                     from models/NAME.hbm, each skipped when its file does not exist yet\n"
     "  --plates A-B       plate counts of the random jobs (default 6-10)\n"
     "  --jobs N           random jobs per plate count (default 200)\n"
@@ -45,7 +46,8 @@ constexpr const char* kUsage =
     "A model's training logs are read from beside it: PATH.csv, PATH.groups.csv and PATH.json.\n";
 
 /// The default learners, in the paper's order.
-constexpr const char* kDefaultModels[] = {"rmappo", "mappo", "maddpg", "masac"};
+// rmappo_ppo: rMAPPO trained by PPO alone, the learners' common ground with MADDPG and MASAC.
+constexpr const char* kDefaultModels[] = {"rmappo", "mappo", "rmappo_ppo", "maddpg", "masac"};
 /// Rows of one plate count averaged for the training curves.
 constexpr std::size_t kSmoothWindow = 20;
 /// The end of a run whose training return the findings compare.
@@ -258,8 +260,8 @@ std::string duration_text(double seconds) {
 std::string color_of(const std::string& key) {
   static const std::map<std::string, std::string> fixed_colors = {
       {"fixed", "#7f7f7f"}, {"planner", "#2ca02c"}, {"rmappo", "#d62728"},
-      {"mappo", "#1f77b4"}, {"maddpg", "#ff7f0e"},  {"masac", "#9467bd"}};
-  static const char* spare[] = {"#8c564b", "#e377c2", "#17becf", "#bcbd22"};
+      {"mappo", "#1f77b4"}, {"maddpg", "#ff7f0e"},  {"masac", "#9467bd"}, {"rmappo_ppo", "#8c564b"}};
+  static const char* spare[] = {"#e377c2", "#17becf", "#bcbd22", "#7b4173"};
   if (const auto it = fixed_colors.find(key); it != fixed_colors.end()) return it->second;
   std::size_t h = 0;
   for (char c : key) h = h * 31 + static_cast<unsigned char>(c);

@@ -266,6 +266,7 @@ std::string display_name(const std::string& name) {
   if (name == "mappo") return "MAPPO";
   if (name == "maddpg") return "MADDPG";
   if (name == "masac") return "MASAC";
+  if (name == "rmappo_ppo") return "rMAPPO (PPO only)";
   return name;
 }
 

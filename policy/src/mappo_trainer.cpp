@@ -164,8 +164,7 @@ struct MappoTrainer::Impl {
   std::vector<EnvSlot> envs;
   std::vector<WorkerNets> workers;
   std::vector<sim::Job> validation_jobs;
-  Model best;
-  double best_score = std::numeric_limits<double>::infinity();
+  detail::BestModel best{Model{}};
   int iteration = 0;
   std::int64_t env_steps = 0;
   Index hidden_dim = 0;
@@ -237,7 +236,7 @@ struct MappoTrainer::Impl {
     boot.resize(kAgents, E);
     validation_jobs = sim::standard_jobs(params, c.min_plates, c.max_plates, c.eval_jobs,
                                          sim::derive_seed(c.seed, 0x7a11d, 0));
-    best = snapshot();
+    best.reset(snapshot());
   }
 
   static std::int64_t total_iterations_of(const TrainerConfig& c) {
@@ -627,19 +626,9 @@ struct MappoTrainer::Impl {
     detail::summarize_episodes(finished, stats);
     stats.env_steps = env_steps;
 
-    if (config.eval_every > 0 && (iteration % config.eval_every == 0 || finished_run())) {
-      const Model current = snapshot();
-      const detail::ValidationScore v = detail::score(validate(current));
-      stats.evaluated = true;
-      stats.eval_makespan_over_lb = v.makespan_over_lb;
-      stats.eval_success_rate = v.success_rate;
-      if (stats.eval_makespan_over_lb < best_score) {
-        best_score = stats.eval_makespan_over_lb;
-        best = current;
-      }
-    } else if (config.eval_every == 0) {
-      best = snapshot();
-    }
+    best.after_iteration(
+        iteration, finished_run(), config.eval_every, [this] { return snapshot(); },
+        [this](const Model& m) { return validate(m); }, stats);
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
     stats.steps_per_second = static_cast<double>(E * T) / seconds;
@@ -683,7 +672,7 @@ void MappoTrainer::load(const Model& model) {
   impl.critic = std::move(critic);
   if (model.critic->value_norm) impl.value_norm = ValueNorm(*model.critic->value_norm);
   impl.sync_workers();
-  impl.best = impl.snapshot();
+  impl.best.reset(impl.snapshot());
 }
 
 IterationStats MappoTrainer::iterate() {
@@ -699,7 +688,7 @@ Model MappoTrainer::model() const {
   return impl_->snapshot();
 }
 const Model& MappoTrainer::best_model() const noexcept {
-  return impl_->best;
+  return impl_->best.best();
 }
 std::vector<sim::GroupStats> MappoTrainer::validate(const Model& model) const {
   return impl_->validate(model);

@@ -150,8 +150,7 @@ struct OffPolicyTrainer::Impl {
   Rng noise_rng, replay_rng;
   std::vector<EnvSlot> envs;
   std::vector<sim::Job> validation_jobs;
-  Model best;
-  double best_score = std::numeric_limits<double>::infinity();
+  detail::BestModel best{Model{}};
   int iteration = 0;
   std::int64_t env_steps = 0;
   std::int64_t update_count = 0;
@@ -194,7 +193,7 @@ struct OffPolicyTrainer::Impl {
     }
     validation_jobs = sim::standard_jobs(params, c.min_plates, c.max_plates, c.eval_jobs,
                                          sim::derive_seed(c.seed, 0x7a11d, 0));
-    best = snapshot();
+    best.reset(snapshot());
   }
 
   void sync_targets() {
@@ -553,20 +552,10 @@ struct OffPolicyTrainer::Impl {
     stats.actor_lr = config.actor_lr;
     stats.temperature = sac ? 0.5 * (static_cast<double>(alpha(0)) + static_cast<double>(alpha(1))) : 0.0;
 
-    if (config.eval_every > 0 && (iteration % config.eval_every == 0 || finished_run())) {
-      const Model current = snapshot();
-      const detail::ValidationScore v =
-          detail::score(detail::validate_model(params, validation_jobs, current, config.threads));
-      stats.evaluated = true;
-      stats.eval_makespan_over_lb = v.makespan_over_lb;
-      stats.eval_success_rate = v.success_rate;
-      if (v.makespan_over_lb < best_score) {
-        best_score = v.makespan_over_lb;
-        best = current;
-      }
-    } else if (config.eval_every == 0) {
-      best = snapshot();
-    }
+    best.after_iteration(
+        iteration, finished_run(), config.eval_every, [this] { return snapshot(); },
+        [this](const Model& m) { return detail::validate_model(params, validation_jobs, m, config.threads); },
+        stats);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
     stats.steps_per_second = static_cast<double>(E * T) / seconds;
     return stats;
@@ -596,7 +585,7 @@ Model OffPolicyTrainer::model() const {
   return impl_->snapshot();
 }
 const Model& OffPolicyTrainer::best_model() const noexcept {
-  return impl_->best;
+  return impl_->best.best();
 }
 std::int64_t OffPolicyTrainer::updates() const noexcept {
   return impl_->update_count;

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <limits>
+#include <utility>
 #include <thread>
 #include <vector>
 
@@ -64,5 +66,39 @@ struct ValidationScore {
 
 /// The score of validation groups.
 [[nodiscard]] ValidationScore score(const std::vector<sim::GroupStats>& groups) noexcept;
+
+/// Validates a run's model every eval_every iterations (and after the last) and keeps the best one;
+/// with eval_every 0 the best is always the current model.
+class BestModel {
+ public:
+  /// Starts with the untrained model.
+  explicit BestModel(Model initial) : best_(std::move(initial)) {}
+  /// After iteration `iteration`: snapshot() gives the current model, validate(model) its groups.
+  template <typename Snapshot, typename Validate>
+  void after_iteration(int iteration, bool last, int eval_every, Snapshot&& snapshot, Validate&& validate,
+                       IterationStats& stats) {
+    if (eval_every > 0 && (iteration % eval_every == 0 || last)) {
+      Model current = snapshot();
+      const ValidationScore v = score(validate(current));
+      stats.evaluated = true;
+      stats.eval_makespan_over_lb = v.makespan_over_lb;
+      stats.eval_success_rate = v.success_rate;
+      if (v.makespan_over_lb < best_score_) {
+        best_score_ = v.makespan_over_lb;
+        best_ = std::move(current);
+      }
+    } else if (eval_every == 0) {
+      best_ = snapshot();
+    }
+  }
+  /// The best validated model so far.
+  [[nodiscard]] const Model& best() const noexcept { return best_; }
+  /// Replaces the model kept (a run continued from a file).
+  void reset(Model model) { best_ = std::move(model); }
+
+ private:
+  Model best_;
+  double best_score_ = std::numeric_limits<double>::infinity();
+};
 
 }  // namespace hbeam::policy::detail

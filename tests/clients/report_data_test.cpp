@@ -93,6 +93,7 @@ TEST(ReportNames, ModelSpecsAndDisplayNames) {
   }
   EXPECT_EQ(display_name("rmappo"), "rMAPPO");
   EXPECT_EQ(display_name("masac"), "MASAC");
+  EXPECT_EQ(display_name("rmappo_ppo"), "rMAPPO (PPO only)");
   EXPECT_EQ(display_name("mine"), "mine");
 }
 
