@@ -3,6 +3,7 @@
 // the models' training logs, and writes DIR/results.md with gnuplot plots in DIR/results/.
 
 #include <algorithm>
+#include <limits>
 #include <chrono>
 #include <cmath>
 #include <cstdarg>
@@ -257,6 +258,27 @@ std::string duration_text(double seconds) {
 
 // --- plots ------------------------------------------------------------------------------------------
 
+// Extremes of every job's makespan over all schedulers, for the box plots' axis.
+int lowest_makespan(const std::vector<Scheduler>& all) {
+  int low = std::numeric_limits<int>::max();
+  for (const auto& s : all) {
+    for (const auto& g : s.groups) {
+      for (const int m : g.makespans) low = std::min(low, m);
+    }
+  }
+  return low == std::numeric_limits<int>::max() ? 1 : std::max(low, 1);
+}
+
+int highest_makespan(const std::vector<Scheduler>& all) {
+  int high = 1;
+  for (const auto& s : all) {
+    for (const auto& g : s.groups) {
+      for (const int m : g.makespans) high = std::max(high, m);
+    }
+  }
+  return high;
+}
+
 std::string color_of(const std::string& key) {
   static const std::map<std::string, std::string> fixed_colors = {
       {"fixed", "#7f7f7f"}, {"planner", "#2ca02c"}, {"rmappo", "#d62728"},
@@ -422,10 +444,12 @@ std::string write_plot_files(const fs::path& dir, const Options& o, const CellPa
        << "set pointsize 0.4\nset boxwidth 0.6\nunset key\nset xlabel ''\nset ylabel 'steps (log scale)'\n"
        // Log scale: failed jobs at the step limit would otherwise flatten the boxes of the good schedulers.
        << "set logscale y\nset format y '%g'\n"
+       << "set yrange [" << 0.9 * lowest_makespan(all) << ":" << 1.1 * highest_makespan(all) << "]\n"
+       << "set ytics (100, 200, 300, 400, 500, 600, 700, 800, 1000, 1500, 2000, 2500, 3000, 5000)\n"
        << "set offsets 0, 0, graph 0.05, graph 0.05\n"
        << "set xrange [0.5:" << all.size() << ".5]\nset xtics (";
     for (std::size_t k = 0; k < all.size(); ++k) gp << (k ? ", " : "") << gp_quote(all[k].display) << " " << k + 1;
-    gp << ")\n";
+    gp << ") rotate by 30 right\n";
     for (std::size_t g = 0; g < groups; ++g) {
       const std::size_t n = o.min_plates + g;
       std::ostringstream dat;
@@ -445,7 +469,7 @@ std::string write_plot_files(const fs::path& dir, const Options& o, const CellPa
       }
       gp << "\n";
     }
-    gp << "unset multiplot\nunset logscale y\nset xrange [*:*]\nset xtics autofreq\nset offsets 0, 0, 0, 0\nset key\n";
+    gp << "unset multiplot\nunset logscale y\nset yrange [*:*]\nset ytics autofreq\nset xrange [*:*]\nset xtics autofreq\nset offsets 0, 0, 0, 0\nset key\n";
   }
 
   // (c) Mean team reward per plate count (figure 16).
