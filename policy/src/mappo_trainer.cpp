@@ -125,10 +125,9 @@ struct UpdateStats {
 }  // namespace
 
 void TrainerConfig::validate() const {
+  detail::validate_run_settings(
+      "trainer", {min_plates, max_plates, envs, total_steps, threads, eval_every, eval_jobs});
   auto fail = [](const std::string& what) { throw std::invalid_argument("trainer: " + what); };
-  if (min_plates < 1 || max_plates < min_plates || max_plates > sim::kMaxPlates)
-    fail("plates must be A-B, 1 <= A <= B <= 32");
-  if (envs < 1 || envs > 1024) fail("envs must be 1..1024");
   if (chunk_length < 1) fail("chunk_length must be at least 1");
   if (rollout_steps < chunk_length || rollout_steps % chunk_length != 0) {
     fail("rollout_steps must be a positive multiple of chunk_length");
@@ -142,9 +141,6 @@ void TrainerConfig::validate() const {
   if (!(max_grad_norm > 0.0)) fail("max_grad_norm must be positive");
   if (!(entropy_coef >= 0.0)) fail("entropy_coef must be non-negative");
   if (hidden < 1 || hidden > 1024) fail("hidden must be 1..1024");
-  if (total_steps < 1) fail("total_steps must be positive");
-  if (threads < 1) fail("threads must be at least 1");
-  if (eval_every < 0 || eval_jobs < 1) fail("eval_every must be >= 0 and eval_jobs >= 1");
   if (imitation_iterations < 0) fail("imitation_iterations must be non-negative");
 }
 

@@ -108,12 +108,10 @@ struct ActorBatch {
 }  // namespace
 
 void OffPolicyConfig::validate() const {
+  detail::validate_run_settings(
+      "off-policy trainer", {min_plates, max_plates, envs, total_steps, threads, eval_every, eval_jobs});
   auto fail = [](const std::string& what) { throw std::invalid_argument("off-policy trainer: " + what); };
-  if (min_plates < 1 || max_plates < min_plates || max_plates > sim::kMaxPlates)
-    fail("plates must be A-B, 1 <= A <= B <= 32");
-  if (envs < 1 || envs > 1024) fail("envs must be 1..1024");
   if (steps_per_iteration < 1) fail("steps_per_iteration must be positive");
-  if (total_steps < 1) fail("total_steps must be positive");
   if (buffer_capacity < batch_size || buffer_capacity > 10'000'000) fail("buffer_capacity must be batch_size..1e7");
   if (batch_size < 1 || batch_size > 65'536) fail("batch_size must be 1..65536");
   if (warmup_steps < 0) fail("warmup_steps must be non-negative");
@@ -128,8 +126,6 @@ void OffPolicyConfig::validate() const {
   if (!(reward_scale > 0.0)) fail("reward_scale must be positive");
   if (!(max_grad_norm > 0.0)) fail("max_grad_norm must be positive");
   if (hidden < 1 || hidden > 1024 || critic_hidden < 1 || critic_hidden > 1024) fail("widths must be 1..1024");
-  if (threads < 1) fail("threads must be at least 1");
-  if (eval_every < 0 || eval_jobs < 1) fail("eval_every must be >= 0 and eval_jobs >= 1");
 }
 
 const char* to_string(OffPolicyAlgorithm algorithm) noexcept {

@@ -4,11 +4,23 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <stdexcept>
+#include <string>
 
 #include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/sim/job_generator.hpp"
 
 namespace hbeam::policy::detail {
+
+void validate_run_settings(const char* who, const RunSettings& s) {
+  auto fail = [who](const std::string& what) { throw std::invalid_argument(std::string(who) + ": " + what); };
+  if (s.min_plates < 1 || s.max_plates < s.min_plates || s.max_plates > sim::kMaxPlates)
+    fail("plates must be A-B, 1 <= A <= B <= 32");
+  if (s.envs < 1 || s.envs > 1024) fail("envs must be 1..1024");
+  if (s.total_steps < 1) fail("total_steps must be positive");
+  if (s.threads < 1) fail("threads must be at least 1");
+  if (s.eval_every < 0 || s.eval_jobs < 1) fail("eval_every must be >= 0 and eval_jobs >= 1");
+}
 
 sim::Job random_training_job(const sim::CellParams& params, std::size_t min_plates, std::size_t max_plates,
                              Rng& rng) {

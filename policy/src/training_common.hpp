@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <utility>
 #include <thread>
@@ -36,6 +37,20 @@ void parallel_for(unsigned threads, Index n, Fn fn) {
   for (Index i = 0; i < n; i += workers) fn(i);
   for (auto& t : pool) t.join();
 }
+
+/// The settings every trainer has.
+struct RunSettings {
+  std::size_t min_plates;    ///< Fewest plates of a training job.
+  std::size_t max_plates;    ///< Most plates of a training job.
+  int envs;                  ///< Environments.
+  std::int64_t total_steps;  ///< Environment steps of the run.
+  unsigned threads;          ///< Worker threads.
+  int eval_every;            ///< Iterations between validations (0: never).
+  std::size_t eval_jobs;     ///< Validation jobs per plate count.
+};
+
+/// Throws std::invalid_argument "<who>: <what is wrong>" for the first bad shared setting.
+void validate_run_settings(const char* who, const RunSettings& s);
 
 /// One training episode that ended.
 struct EpisodeRecord {
