@@ -140,7 +140,12 @@ void Cell::schedule_tick() {
   const auto period = config_.step_period();
   next_tick_ += period;
   const auto now = Clock::now();
-  if (next_tick_ < now) next_tick_ = now;  // late: run at once, do not try to catch up
+  if (next_tick_ < now) {
+    // Late: run at once, do not try to catch up, but count the whole periods lost, so that a step
+    // count read as a clock can be corrected for them.
+    late_periods_ += static_cast<std::uint64_t>((now - next_tick_) / period);
+    next_tick_ = now;
+  }
   timer_.expires_at(next_tick_);
   timer_.async_wait([this](const boost::system::error_code& ec) {
     if (ec || stopping_) return;
@@ -842,6 +847,7 @@ json Cell::metrics() const {
   for (const auto& [code, n] : faults_by_kind_) faults[code] = n;
   return {{"loop_steps", loop_steps_},
           {"overruns", overruns_},
+          {"late_periods", late_periods_},
           {"transit_holds", transit_holds_},
           {"shield_adjustments", shield_adjustments_},
           {"watchdog_recoveries", watchdog_recoveries_},

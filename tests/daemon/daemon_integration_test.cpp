@@ -5,8 +5,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdint>
 #include <map>
 #include <memory>
+#include <optional>
 #include <thread>
 
 #include "hbeam/sim/cell_rules.hpp"
@@ -67,6 +69,17 @@ TEST(DaemonIntegration, WholeJobWeldsEveryPlateExactlyOnce) {
   ASSERT_TRUE(s);
   ASSERT_EQ((*s)["state"], "idle");
 
+  // Steps are counted ticks. Ticks an overloaded machine loses (overruns, late starts) are time the
+  // stations still moved in, so the bound below allows for them; on an idle machine they are 0.
+  const auto lost_ticks = [&c]() -> std::optional<std::int64_t> {
+    const auto m = c.request({{"cmd", "metrics"}});
+    if (!m || !(*m)["ok"].get<bool>()) return std::nullopt;
+    const json& x = (*m)["result"];
+    return x["overruns"].get<std::int64_t>() + x["late_periods"].get<std::int64_t>();
+  };
+  const auto lost_before = lost_ticks();
+  ASSERT_TRUE(lost_before);
+
   constexpr std::size_t kPlates = 6;
   constexpr std::uint64_t kSeed = 7;
   auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", kSeed}, {"token", d->token()}});
@@ -81,7 +94,10 @@ TEST(DaemonIntegration, WholeJobWeldsEveryPlateExactlyOnce) {
   ASSERT_TRUE(idle_with_done_job(*s)) << s->dump();
   const json last = (*s)["last_job"];
   EXPECT_EQ(last["status"], "done");
-  EXPECT_GE(last["makespan_steps"].get<int>(), lb);
+  const auto lost_after = lost_ticks();
+  ASSERT_TRUE(lost_after);
+  const std::int64_t lost = *lost_after - *lost_before;
+  EXPECT_GE(last["makespan_steps"].get<int>() + lost, lb) << lost << " ticks lost";
   EXPECT_EQ(d.stop(), 0);
 
   // The record: the job's plates, every one done exactly once, by G and a welder of its side.

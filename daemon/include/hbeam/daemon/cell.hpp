@@ -195,6 +195,7 @@ class Cell {
   // Metrics.
   std::uint64_t loop_steps_ = 0;
   std::uint64_t overruns_ = 0;
+  std::uint64_t late_periods_ = 0;  // whole step periods lost because a tick started late
   std::uint64_t transit_holds_ = 0;
   std::uint64_t shield_adjustments_ = 0;
   std::uint64_t watchdog_recoveries_ = 0;
