@@ -31,11 +31,11 @@ using detail::parallel_for;
 using Matf = Mat<float>;
 using Vecf = Vec<float>;
 
-constexpr Index kAgents = static_cast<Index>(sim::kAgentCount);
-constexpr Index kWelders = static_cast<Index>(sim::kWelderCount);
-constexpr Index kObsG = static_cast<Index>(sim::kGripperObservationSize);
-constexpr Index kObsW = static_cast<Index>(sim::kWelderObservationSize);
-constexpr Index kState = static_cast<Index>(sim::kGlobalStateSize);
+using detail::kAgents;
+using detail::kObsG;
+using detail::kObsW;
+using detail::kWelders;
+using detail::kState;
 
 TrunkConfig trunk_config(const TrainerConfig& c, Index input_dim) {
   TrunkConfig t;

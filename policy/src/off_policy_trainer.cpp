@@ -27,10 +27,10 @@ namespace {
 using Matf = Mat<float>;
 using Vecf = Vec<float>;
 
-constexpr Index kAgents = static_cast<Index>(sim::kAgentCount);
-constexpr Index kWelders = static_cast<Index>(sim::kWelderCount);
-constexpr Index kObsG = static_cast<Index>(sim::kGripperObservationSize);
-constexpr Index kObsW = static_cast<Index>(sim::kWelderObservationSize);
+using detail::kAgents;
+using detail::kObsG;
+using detail::kObsW;
+using detail::kWelders;
 // The critic's view: every agent's observation (gripper, then W1..W4), then every agent's action.
 constexpr Index kJointObs = kObsG + kWelders * kObsW;
 constexpr Index kCriticInput = kJointObs + kAgents;

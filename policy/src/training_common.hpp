@@ -17,8 +17,20 @@
 #include "hbeam/sim/cell_params.hpp"
 #include "hbeam/sim/evaluation.hpp"
 #include "hbeam/sim/job.hpp"
+#include "hbeam/sim/observation.hpp"
 
 namespace hbeam::policy::detail {
+
+/// The cell's sizes in the module's index type.
+inline constexpr Index kAgents = static_cast<Index>(sim::kAgentCount);
+/// Welders.
+inline constexpr Index kWelders = static_cast<Index>(sim::kWelderCount);
+/// G's observation size.
+inline constexpr Index kObsG = static_cast<Index>(sim::kGripperObservationSize);
+/// A welder's observation size.
+inline constexpr Index kObsW = static_cast<Index>(sim::kWelderObservationSize);
+/// The PPO critic's global state size.
+inline constexpr Index kState = static_cast<Index>(sim::kGlobalStateSize);
 
 /// Runs fn(0..n-1) on up to `threads` threads; fn(i) for different i must not share state.
 template <typename Fn>
