@@ -24,6 +24,17 @@ using nlohmann::json;
 
 std::string key_error(const std::string& key, const std::string& what) { return "config: " + key + ": " + what; }
 
+// controller: a rule's name, "model", or else a model file (which then sets model too).
+void apply_controller(DaemonConfig& c, const std::string& value) {
+  if (value.empty()) throw ConfigError("controller: empty (fixed, lowest-first, planner, model or a model file)");
+  if (value == "fixed" || value == "lowest-first" || value == "planner" || value == "model") {
+    c.controller = value;
+  } else {
+    c.controller = "model";
+    c.model = value;
+  }
+}
+
 template <class T>
 T get_number(const json& j, const std::string& key) {
   if (!j.is_number()) throw ConfigError(key_error(key, "expected a number"));
@@ -129,6 +140,8 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
       c.time_scale = get_number<double>(v, k);
     } else if (k == "model") {
       c.model = get_string(v, k);
+    } else if (k == "controller") {
+      apply_controller(c, get_string(v, k));
     } else if (k == "bind") {
       c.bind = get_string(v, k);
     } else if (k == "status_port") {
@@ -207,6 +220,7 @@ void DaemonConfig::validate() const {
   } catch (const sim::ConfigError& e) {
     throw ConfigError(std::string("cell: ") + e.what());
   }
+  if (controller == "model" && model.empty()) throw ConfigError("controller: 'model' needs a model file (model)");
   for (const auto& s : stations) {
     if (s.host.empty()) throw ConfigError("stations." + s.name + ".host: empty");
     if (!emulate && s.port == 0) throw ConfigError("stations." + s.name + ".port: 0 needs --emulate");
@@ -237,6 +251,7 @@ json DaemonConfig::to_json() const {
           {"emulate", emulate},
           {"time_scale", time_scale},
           {"model", model},
+          {"controller", controller},
           {"bind", bind},
           {"status_port", status_port},
           {"twin_port", twin_port},
@@ -262,12 +277,15 @@ json DaemonConfig::to_json() const {
 
 const char* usage() noexcept {
   return "usage: hbeamd [--config FILE] [--emulate] [--time-scale K] [--model FILE] [--bind ADDR]\n"
+         "              [--controller fixed|lowest-first|planner|MODEL_FILE]\n"
          "              [--status-port P] [--twin-port P] [--web-port P] [--web-root DIR] [--telemetry-hz HZ]\n"
          "              [--db FILE] [--token-file FILE]\n"
          "  --config FILE      JSON configuration (flags override it)\n"
          "  --emulate          run the five stations in-process on loopback\n"
          "  --time-scale K     station seconds per wall second, (0, 1000]\n"
          "  --model FILE       learned model (falls back to the planner when it cannot be used)\n"
+         "  --controller C     scheduler: fixed, lowest-first, planner or a model file (default: the\n"
+         "                     model when --model is given, else the planner)\n"
          "  --bind ADDR        address of the status, twin and web servers (default 127.0.0.1)\n"
          "  --status-port P    status/control port (0 = ephemeral; the bound port is logged)\n"
          "  --twin-port P      twin stream port (0 = ephemeral)\n"
@@ -305,6 +323,8 @@ CommandLine parse_command_line(int argc, const char* const* argv) {
       cl.config.time_scale = parse_flag_number<double>(flag, value);
     } else if (flag == "--model") {
       cl.config.model = std::string(value);
+    } else if (flag == "--controller") {
+      apply_controller(cl.config, std::string(value));
     } else if (flag == "--bind") {
       cl.config.bind = std::string(value);
     } else if (flag == "--status-port") {

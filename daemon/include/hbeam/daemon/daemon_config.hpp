@@ -38,6 +38,9 @@ struct DaemonConfig {
   bool emulate = false;                 ///< run five emulated stations in-process on loopback
   double time_scale = 1.0;              ///< station seconds per wall second (the stations' too)
   std::string model;                    ///< model file; empty: the planner
+  /// Scheduler: "fixed", "lowest-first", "planner", or "model" (the model file); empty: the model when
+  /// one is given, else the planner.
+  std::string controller;
   std::string bind = "127.0.0.1";       ///< address of the status, twin and web servers
   std::uint16_t status_port = 7400;     ///< status/control JSON lines; 0 = ephemeral
   std::uint16_t twin_port = 7401;       ///< twin stream; 0 = ephemeral
