@@ -93,6 +93,64 @@ TEST(DaemonConfig, FlagsOverrideTheFileWhateverTheOrder) {
             std::string::npos);
 }
 
+TEST(DaemonConfig, ControllerFlagNamesARuleOrAModelFile) {
+  // No flag: empty, which the Cell reads as the model when one is given, else the planner.
+  EXPECT_EQ(parse({}).config.controller, "");
+  for (const char* rule : {"fixed", "lowest-first", "planner"}) {
+    const auto cl = parse({"--controller", rule});
+    EXPECT_EQ(cl.config.controller, rule);
+    EXPECT_EQ(cl.config.model, "");
+  }
+  // Anything else is a model file: it sets the model too.
+  const auto m = parse({"--controller", "models/rmappo.hbm"});
+  EXPECT_EQ(m.config.controller, "model");
+  EXPECT_EQ(m.config.model, "models/rmappo.hbm");
+  // "model" means the file of --model, in either order.
+  EXPECT_EQ(parse({"--controller", "model", "--model", "a.hbm"}).config.model, "a.hbm");
+  const auto both = parse({"--model", "a.hbm", "--controller", "model"});
+  EXPECT_EQ(both.config.controller, "model");
+  EXPECT_EQ(both.config.model, "a.hbm");
+  // A rule beside --model: the rule decides, the model stays configured.
+  const auto rule_and_model = parse({"--model", "a.hbm", "--controller", "fixed"});
+  EXPECT_EQ(rule_and_model.config.controller, "fixed");
+  EXPECT_EQ(rule_and_model.config.model, "a.hbm");
+
+  EXPECT_NE(error_of([] { (void)parse({"--controller", ""}); }).find("controller"), std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--controller"}); }).find("--controller"), std::string::npos);
+  const std::string no_model = error_of([] { (void)parse({"--controller", "model"}); });
+  EXPECT_NE(no_model.find("controller"), std::string::npos) << no_model;
+  EXPECT_NE(no_model.find("model file"), std::string::npos) << no_model;
+}
+
+TEST(DaemonConfig, ControllerKeyInTheFileAndTheFlagOverridingIt) {
+  EXPECT_EQ(DaemonConfig::from_json(json::parse(R"({"controller": "lowest-first"})")).controller, "lowest-first");
+  const auto m = DaemonConfig::from_json(json::parse(R"({"controller": "/opt/hbeam/mappo.hbm"})"));
+  EXPECT_EQ(m.controller, "model");
+  EXPECT_EQ(m.model, "/opt/hbeam/mappo.hbm");
+  EXPECT_NO_THROW(m.validate());
+  EXPECT_EQ(m.to_json()["controller"], "model");
+  EXPECT_EQ(m.to_json()["model"], "/opt/hbeam/mappo.hbm");
+
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"controller": ""})")); }).find("controller"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"controller": 3})")); }).find("controller"),
+            std::string::npos);
+  // "model" without a model file passes the parser but not validate().
+  const auto bare = DaemonConfig::from_json(json::parse(R"({"controller": "model"})"));
+  EXPECT_NE(error_of([&] { bare.validate(); }).find("controller"), std::string::npos);
+  EXPECT_NO_THROW(DaemonConfig::from_json(json::parse(R"({"controller": "model", "model": "m.hbm"})")).validate());
+
+  test::TempDir dir;
+  const std::string file = dir.file("hbeamd.json");
+  std::ofstream(file) << R"({"controller": "fixed"})";
+  EXPECT_EQ(parse({"--config", file}).config.controller, "fixed");
+  EXPECT_EQ(parse({"--controller", "planner", "--config", file}).config.controller, "planner");
+  std::ofstream(dir.file("model.json")) << R"({"controller": "model"})";
+  EXPECT_NE(error_of([&] { (void)parse({"--config", dir.file("model.json")}); }).find("controller"),
+            std::string::npos);
+  EXPECT_EQ(parse({"--config", dir.file("model.json"), "--model", "m.hbm"}).config.model, "m.hbm");
+}
+
 TEST(DaemonConfig, TokenFileIsCreatedPrivateAndThenReused) {
   test::TempDir dir;
   const std::string path = dir.file("token");
