@@ -12,6 +12,8 @@ hbeam_add_module(daemon
     src/daemon_config.cpp
     src/line_framer.cpp
     src/production_record.cpp
+    src/record_reader.cpp
+    src/server_guard.cpp
     src/station_link.cpp
     src/status_server.cpp
     src/twin_server.cpp

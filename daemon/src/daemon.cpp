@@ -10,6 +10,7 @@
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/daemon/health_check.hpp"
 #include "hbeam/daemon/production_record.hpp"
+#include "hbeam/daemon/record_reader.hpp"
 #include "hbeam/daemon/status_server.hpp"
 #include "hbeam/daemon/twin_server.hpp"
 #include "hbeam/daemon/web_server.hpp"
@@ -70,19 +71,28 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   so.max_line = config_.max_line;
   so.max_clients = config_.max_clients;
   so.idle_timeout = config_.client_idle_timeout;
+  so.line_timeout = config_.client_line_timeout;
   so.write_timeout = config_.client_write_timeout;
   const tcp::endpoint status_ep(parse_address(config_.bind, "bind"), config_.status_port);
+  // History is read on the reader's own thread and connection: a long record never stalls the loop.
+  auto reader = std::make_shared<RecordReader>(config_.db);
+  ControlHooks hooks;
+  hooks.metrics_extra = [this] {
+    // The servers' counters join the cell's metrics.
+    nlohmann::json extra = nlohmann::json::object();
+    if (status_) extra["status_server"] = status_->metrics();
+    if (twin_) extra["twin"] = twin_->metrics();
+    if (web_) extra["web"] = web_->metrics();
+    return extra;
+  };
+  hooks.history = [this, reader](const HistoryQuery& query, const Reply& reply) {
+    reader->async_history(query, io_.get_executor(), [reply](HistoryPage page) { reply(history_reply(page)); });
+  };
   try {
-    status_ = std::make_unique<StatusServer>(io_, status_ep, so, [this](std::string_view line, const std::string& peer) {
-      nlohmann::json reply = handle_control_request(*cell_, token_, line, peer);
-      // The twin and web servers' counters join the cell's metrics.
-      if (twin_ && line.find("metrics") != std::string_view::npos && reply.value("ok", false) &&
-          reply["result"].is_object() && reply["result"].contains("loop_steps")) {
-        reply["result"]["twin"] = twin_->metrics();
-        if (web_) reply["result"]["web"] = web_->metrics();
-      }
-      return reply;
-    });
+    status_ = std::make_unique<StatusServer>(
+        io_, status_ep, so, [this, hooks](std::string_view line, const std::string& peer, const Reply& reply) {
+          handle_control_line(*cell_, token_, hooks, line, peer, reply);
+        });
   } catch (const boost::system::system_error& e) {
     throw ConfigError("status_port: cannot listen on " + config_.bind + ":" + std::to_string(config_.status_port) +
                       ": " + e.code().message());
@@ -93,7 +103,9 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   to.telemetry_period = telemetry_period(config_.telemetry_hz, config_.time_scale);
   to.max_clients = config_.twin_max_clients;
   to.max_line = config_.max_line;
+  to.line_timeout = config_.client_line_timeout;
   to.write_timeout = config_.client_write_timeout;
+  to.remote_alerts = config_.twin_remote_alerts;
   const tcp::endpoint twin_ep(status_ep.address(), config_.twin_port);
   try {
     twin_ = std::make_unique<TwinServer>(
@@ -119,6 +131,7 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   WebServer::Options wo;
   wo.web_root = web_root;
   wo.allowed_origins = config_.web_allowed_origins;
+  wo.allowed_hosts = config_.web_hosts;
   wo.max_clients = config_.web_max_clients;
   wo.max_message = std::min<std::size_t>(config_.max_line, wo.max_message);
   wo.write_timeout = config_.client_write_timeout;

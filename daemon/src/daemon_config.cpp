@@ -172,6 +172,8 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
       c.client_idle_timeout = get_ms(v, k);
     } else if (k == "client_write_timeout_ms") {
       c.client_write_timeout = get_ms(v, k);
+    } else if (k == "client_line_timeout_ms") {
+      c.client_line_timeout = get_ms(v, k);
     } else if (k == "max_line") {
       c.max_line = get_number<std::size_t>(v, k);
     } else if (k == "max_clients") {
@@ -191,6 +193,12 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
         c.web_allowed_origins.push_back(get_string(v[i], k + "[" + std::to_string(i) + "]"));
     } else if (k == "web_max_clients") {
       c.web_max_clients = get_number<std::size_t>(v, k);
+    } else if (k == "web_hosts") {
+      if (!v.is_array()) throw ConfigError(key_error(k, "expected an array of host names"));
+      c.web_hosts.clear();
+      for (std::size_t i = 0; i < v.size(); ++i) c.web_hosts.push_back(get_string(v[i], k + "[" + std::to_string(i) + "]"));
+    } else if (k == "twin_remote_alerts") {
+      c.twin_remote_alerts = get_bool(v, k);
     } else {
       throw ConfigError(key_error(k, "unknown key"));
     }
@@ -236,6 +244,10 @@ void DaemonConfig::validate() const {
     if (o.rfind("http://", 0) != 0 && o.rfind("https://", 0) != 0)
       throw ConfigError("web_allowed_origins: '" + o + "' is not an origin (http://host[:port])");
   }
+  for (const auto& h : web_hosts) {
+    if (h.empty() || h.find_first_of(" \t/@?#") != std::string::npos)
+      throw ConfigError("web_hosts: '" + h + "' is not a host name (name or name:port)");
+  }
   if (db.empty()) throw ConfigError("db: empty path");
   if (token_file.empty()) throw ConfigError("token_file: empty path");
 }
@@ -265,6 +277,7 @@ json DaemonConfig::to_json() const {
           {"backoff_max_ms", backoff_max.count()},
           {"client_idle_timeout_ms", client_idle_timeout.count()},
           {"client_write_timeout_ms", client_write_timeout.count()},
+          {"client_line_timeout_ms", client_line_timeout.count()},
           {"max_line", max_line},
           {"max_clients", max_clients},
           {"telemetry_hz", telemetry_hz},
@@ -272,7 +285,9 @@ json DaemonConfig::to_json() const {
           {"web_port", web_port},
           {"web_root", web_root},
           {"web_allowed_origins", web_allowed_origins},
-          {"web_max_clients", web_max_clients}};
+          {"web_max_clients", web_max_clients},
+          {"web_hosts", web_hosts},
+          {"twin_remote_alerts", twin_remote_alerts}};
 }
 
 const char* usage() noexcept {
@@ -380,20 +395,40 @@ std::string load_or_create_token(const std::string& path) {
   }
   if (errno != EEXIST)
     throw ConfigError("token_file: cannot create '" + path + "': " + std::strerror(errno));
-  // Anyone who can read the token can move the robots: refuse a file others can read.
+  // Anyone who can read the token can move the robots. Checks on the opened descriptor, so the file
+  // read is the file checked; a symlink (someone else's file, or a swap after the check) is refused.
+  const int rfd = ::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC | O_NOCTTY | O_NONBLOCK);
+  if (rfd < 0) {
+    if (errno == ELOOP) throw ConfigError("token_file: '" + path + "' is a symlink; refused (name the file itself)");
+    throw ConfigError("token_file: cannot open '" + path + "': " + std::strerror(errno));
+  }
+  struct FdCloser {
+    int fd;
+    ~FdCloser() { ::close(fd); }
+  } closer{rfd};
   struct stat st {};
-  if (::stat(path.c_str(), &st) != 0)
+  if (::fstat(rfd, &st) != 0)
     throw ConfigError("token_file: cannot stat '" + path + "': " + std::strerror(errno));
+  if (!S_ISREG(st.st_mode)) throw ConfigError("token_file: '" + path + "' is not a regular file");
+  if (st.st_uid != ::geteuid() && st.st_uid != 0)
+    throw ConfigError("token_file: '" + path + "' is owned by uid " + std::to_string(st.st_uid) +
+                      ", not by this user (uid " + std::to_string(::geteuid()) + ") or root; refused");
   if ((st.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
     char mode[8];
     std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
     throw ConfigError("token_file: '" + path + "' is accessible to group or others (mode " + mode +
                       "); chmod 600 it");
   }
-  std::ifstream in(path);
-  if (!in) throw ConfigError("token_file: cannot read '" + path + "'");
-  std::string token;
-  std::getline(in, token);
+  std::string content;
+  char buf[512];
+  for (;;) {
+    const ssize_t n = ::read(rfd, buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw ConfigError("token_file: cannot read '" + path + "': " + std::strerror(errno));
+    if (n == 0 || content.size() > 4096) break;  // a token is one short line
+    content.append(buf, static_cast<std::size_t>(n));
+  }
+  std::string token = content.substr(0, content.find('\n'));
   while (!token.empty() && (token.back() == '\r' || token.back() == ' ')) token.pop_back();
   if (token.empty()) throw ConfigError("token_file: '" + path + "' is empty");
   if (token.size() < 16) throw ConfigError("token_file: the token in '" + path + "' is shorter than 16 characters");

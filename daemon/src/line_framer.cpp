@@ -30,7 +30,7 @@ LineFramer::Result LineFramer::next(std::string_view& data) {
       return Result::kTooLong;
     }
     if (!line_.empty() && line_.back() == '\r') line_.pop_back();
-    return Result::kLine;
+    return line_.find('\0') == std::string::npos ? Result::kLine : Result::kNulByte;
   }
   return Result::kNeedMore;
 }

@@ -2,12 +2,13 @@
 
 #include <spdlog/spdlog.h>
 
-#include "hbeam/daemon/line_framer.hpp"
-
+#include <algorithm>
 #include <deque>
 #include <set>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/line_framer.hpp"
+#include "hbeam/daemon/server_guard.hpp"
 #include "hbeam/sim/job.hpp"
 #include "hbeam/sim/job_generator.hpp"
 
@@ -26,40 +27,54 @@ bool is_normal_close(const boost::system::error_code& ec) {
          ec == asio::error::broken_pipe;
 }
 
+json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
+
+// The "cmd" of a request line, empty when it has none (the reserve lane's filter).
+std::string command_of(std::string_view line) {
+  const json req = json::parse(is_valid_utf8(line) ? std::string(line) : repair_utf8(line), nullptr, false);
+  if (!req.is_object()) return {};
+  const auto it = req.find("cmd");
+  return it != req.end() && it->is_string() ? it->get<std::string>() : std::string();
+}
+
 }  // namespace
 
 struct StatusServer::Core : std::enable_shared_from_this<StatusServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, LineHandler h)
-      : acceptor(io, ep), options(o), handler(std::move(h)) {}
-  void accept();
-  tcp::acceptor acceptor;
+      : acceptor(io, ep), options(o), handler(std::move(h)), reserve(o.reserve_clients) {}
+  void admit(tcp::socket socket);
+  AcceptLoop acceptor;
   Options options;
   LineHandler handler;
   std::set<std::shared_ptr<Session>> sessions;
-  std::uint64_t requests = 0;
+  PeerCounts peers;
+  ReservePool reserve;
+  Counters counters;
   bool stopped = false;
 };
 
 namespace {
 
-std::string peer_of(const tcp::socket& socket) {
-  boost::system::error_code ec;
-  const tcp::endpoint ep = socket.remote_endpoint(ec);
-  if (ec) return "unknown peer";
-  return ep.address().to_string() + ":" + std::to_string(ep.port());
-}
-
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  Session(tcp::socket socket, std::shared_ptr<StatusServer::Core> core)
-      : peer_(peer_of(socket)),
-        socket_(std::move(socket)),
+  Session(tcp::socket socket, const std::shared_ptr<StatusServer::Core>& core, Lane lane)
+      : socket_(std::move(socket)),
         idle_timer_(socket_.get_executor()),
+        line_timer_(socket_.get_executor()),
         write_timer_(socket_.get_executor()),
         core_(core),
-        framer_(core->options.max_line) {}
+        framer_(core->options.max_line),
+        lane_(lane) {
+    boost::system::error_code ec;
+    const tcp::endpoint ep = socket_.remote_endpoint(ec);
+    if (!ec) {
+      address_ = ep.address();
+      peer_ = ep.address().to_string() + ":" + std::to_string(ep.port());
+    }
+  }
 
-  void start() {
+  void start(std::uint64_t reserve_id = 0) {
+    reserve_id_ = reserve_id;
     arm_idle();
     read();
   }
@@ -71,60 +86,160 @@ class Session : public std::enable_shared_from_this<Session> {
     socket_.shutdown(tcp::socket::shutdown_both, ignored);
     socket_.close(ignored);
     idle_timer_.cancel();
+    line_timer_.cancel();
     write_timer_.cancel();
-    if (auto core = core_.lock()) core->sessions.erase(shared_from_this());
+    auto self = shared_from_this();  // the containers below may hold the last reference
+    if (auto core = core_.lock()) {
+      if (lane_ == Lane::kReserve) {
+        if (!served_) ++core->counters.reserve_refused;
+        core->reserve.remove(reserve_id_);
+      } else if (core->sessions.erase(self) > 0) {
+        core->peers.remove(address_);
+      }
+    }
   }
 
+  [[nodiscard]] const asio::ip::address& address() const noexcept { return address_; }
+
  private:
+  [[nodiscard]] bool reserve() const noexcept { return lane_ == Lane::kReserve; }
+
+  // Normal lane: the idle deadline, restarted only by a request (never by stray bytes or empty lines).
+  // Reserve lane: the connection's whole life.
   void arm_idle() {
     auto core = core_.lock();
     if (!core) return;
-    idle_timer_.expires_after(core->options.idle_timeout);
+    idle_timer_.expires_after(reserve() ? core->options.reserve_timeout : core->options.idle_timeout);
     idle_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
       if (ec || self->closed_) return;
-      spdlog::debug("status client idle: closed");
+      auto c = self->core_.lock();
+      if (!c) return self->close();
+      if (self->reserve()) {
+        if (self->awaiting_ || self->done_) return self->close();
+        return self->finish(error_reply("too many status clients (max " + std::to_string(c->options.max_clients) +
+                                        "): this connection may send one estop or status line, at once"));
+      }
+      ++c->counters.idle_timeouts;
+      spdlog::debug("status client {} idle: closed", self->peer_);
       self->close();
     });
   }
 
+  // The line deadline runs from a line's first byte to its end; trickling bytes cannot extend it.
+  void update_line_deadline() {
+    auto core = core_.lock();
+    if (!core || closed_ || reserve()) return;
+    if (!framer_.mid_line()) {
+      if (line_armed_) line_timer_.cancel();
+      line_armed_ = false;
+      return;
+    }
+    if (line_armed_) return;
+    line_armed_ = true;
+    const std::uint64_t line = lines_;
+    line_timer_.expires_after(core->options.line_timeout);
+    line_timer_.async_wait([self = shared_from_this(), line](const boost::system::error_code& ec) {
+      if (ec || self->closed_ || self->lines_ != line) return;
+      self->line_armed_ = false;
+      auto c = self->core_.lock();
+      if (!c) return self->close();
+      ++c->counters.line_timeouts;
+      spdlog::warn("status client {}: line not finished within {} ms: closed", self->peer_,
+                   c->options.line_timeout.count());
+      self->finish(error_reply("line not finished within " + std::to_string(c->options.line_timeout.count()) +
+                               " ms of its first byte"));
+    });
+  }
+
   void read() {
+    if (closed_ || reading_ || awaiting_ || done_) return;
+    reading_ = true;
     socket_.async_read_some(asio::buffer(rx_), [self = shared_from_this()](const boost::system::error_code& ec,
                                                                           std::size_t n) {
+      self->reading_ = false;
       if (self->closed_) return;
       if (ec) {
         if (!is_normal_close(ec)) spdlog::debug("status client read error: {}", ec.message());
         return self->close();
       }
-      self->arm_idle();
       self->consume(std::string_view(self->rx_.data(), n));
-      if (!self->closed_) self->read();
+      self->read();
     });
   }
 
+  // Frames lines and answers them in order; stops at a request answered later, keeping the rest.
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    while (!closed_) {
+    in_consume_ = true;
+    while (!closed_ && !done_ && !awaiting_) {
       const LineFramer::Result r = framer_.next(data);
-      if (r == LineFramer::Result::kNeedMore) return;
+      if (r == LineFramer::Result::kNeedMore) break;
+      ++lines_;
       if (r == LineFramer::Result::kTooLong) {
-        send(json{{"ok", false}, {"error", "line too long (max " + std::to_string(framer_.max_line()) + " bytes)"}});
+        respond(error_reply("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
         continue;
       }
-      if (framer_.line().empty()) continue;
-      ++core->requests;
-      send(core->handler(framer_.line(), peer_));
+      if (r == LineFramer::Result::kNulByte) {
+        respond(error_reply("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
+                            "): refused"));
+        continue;
+      }
+      if (framer_.line().empty()) continue;  // not a request: the idle deadline keeps running
+      dispatch(*core, framer_.line());
     }
+    in_consume_ = false;
+    if (awaiting_) stash_.assign(data);
+    update_line_deadline();
   }
 
-  void send(const json& reply) {
+  void dispatch(StatusServer::Core& core, const std::string& line) {
+    if (reserve()) {
+      const std::string cmd = command_of(line);
+      if (cmd != "estop" && cmd != "status")
+        return finish(error_reply("too many status clients (max " + std::to_string(core.options.max_clients) +
+                                  "): only estop and status are served on this connection"));
+      served_ = true;
+      ++core.counters.reserve_served;
+      done_ = true;  // one line, then close
+    } else {
+      arm_idle();
+    }
+    ++core.counters.requests;
+    awaiting_ = true;
+    std::weak_ptr<Session> weak = weak_from_this();
+    core.handler(line, peer_, [weak](json reply) {
+      if (auto self = weak.lock()) self->on_reply(std::move(reply));
+    });
+  }
+
+  void on_reply(json reply) {
+    if (closed_ || !awaiting_) return;
+    awaiting_ = false;
+    if (done_) return finish(std::move(reply));
+    respond(reply);
+    if (in_consume_) return;  // consume() goes on by itself
+    std::string rest = std::move(stash_);
+    stash_.clear();
+    consume(rest);
+    read();
+  }
+
+  // The last reply of this connection: written, then the connection closes.
+  void finish(const json& reply) {
+    done_ = true;
+    close_after_write_ = true;
+    respond(reply);
+  }
+
+  void respond(const json& reply) {
     auto core = core_.lock();
     if (!core) return close();
     std::string text = reply.dump(-1, ' ', false, json::error_handler_t::replace);
     text.push_back('\n');
     queued_bytes_ += text.size();
     if (queued_bytes_ > core->options.max_output) {
-      spdlog::warn("status client does not read its replies: closed");
+      spdlog::warn("status client {} does not read its replies: closed", peer_);
       return close();
     }
     out_.push_back(std::move(text));
@@ -133,12 +248,16 @@ class Session : public std::enable_shared_from_this<Session> {
 
   void write() {
     auto core = core_.lock();
-    if (!core || out_.empty()) return;
+    if (!core || closed_) return;
+    if (out_.empty()) {
+      if (close_after_write_) close();
+      return;
+    }
     writing_ = true;
     write_timer_.expires_after(core->options.write_timeout);
     write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
       if (ec || self->closed_) return;
-      spdlog::warn("status client write timed out: closed");
+      spdlog::warn("status client {} write timed out: closed", self->peer_);
       self->close();
     });
     asio::async_write(socket_, asio::buffer(out_.front()),
@@ -149,42 +268,52 @@ class Session : public std::enable_shared_from_this<Session> {
                         if (ec) return self->close();
                         self->queued_bytes_ -= n;
                         self->out_.pop_front();
-                        if (!self->out_.empty()) self->write();
+                        self->write();
                       });
   }
 
-  std::string peer_;  // "address:port", for the control log
+  std::string peer_ = "unknown peer";  // "address:port", for the control log
+  asio::ip::address address_;
   tcp::socket socket_;
   asio::steady_timer idle_timer_;
+  asio::steady_timer line_timer_;
   asio::steady_timer write_timer_;
   std::weak_ptr<StatusServer::Core> core_;
   std::array<char, 4096> rx_{};
   LineFramer framer_;
+  Lane lane_;
+  std::uint64_t reserve_id_ = 0;
+  std::string stash_;  // bytes read after a request still being answered
   std::deque<std::string> out_;
   std::size_t queued_bytes_ = 0;
+  std::uint64_t lines_ = 0;  // lines ended so far (tells the line deadline which line it was for)
+  bool line_armed_ = false;
+  bool reading_ = false;
+  bool awaiting_ = false;   // a request is being answered
+  bool in_consume_ = false;
+  bool done_ = false;       // no more lines will be read
+  bool served_ = false;     // reserve lane: its line was served
+  bool close_after_write_ = false;
   bool writing_ = false;
   bool closed_ = false;
 };
 
 }  // namespace
 
-void StatusServer::Core::accept() {
-  acceptor.async_accept([self = shared_from_this()](const boost::system::error_code& ec, tcp::socket socket) {
-    if (self->stopped) return;
-    if (!ec) {
-      if (self->sessions.size() >= self->options.max_clients) {
-        boost::system::error_code ignored;
-        socket.close(ignored);
-      } else {
-        auto s = std::make_shared<Session>(std::move(socket), self);
-        self->sessions.insert(s);
-        s->start();
-      }
-    } else if (ec == asio::error::operation_aborted) {
-      return;
-    }
-    self->accept();
-  });
+void StatusServer::Core::admit(tcp::socket socket) {
+  boost::system::error_code ec;
+  const auto ep = socket.remote_endpoint(ec);
+  if (ec) return;  // already gone
+  const ConnectionLimits limits{options.max_clients, options.max_clients_per_peer, options.reserve_clients};
+  const Lane lane = choose_lane(limits, sessions.size(), peers.count(ep.address()), ep.address());
+  auto s = std::make_shared<Session>(std::move(socket), shared_from_this(), lane);
+  if (lane == Lane::kNormal) {
+    sessions.insert(s);
+    peers.add(s->address());
+    return s->start();
+  }
+  const std::uint64_t id = reserve.add([s] { s->close(); });
+  s->start(id);
 }
 
 StatusServer::StatusServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options, LineHandler handler)
@@ -192,31 +321,60 @@ StatusServer::StatusServer(asio::io_context& io, const tcp::endpoint& endpoint, 
 
 StatusServer::~StatusServer() { stop(); }
 
-void StatusServer::start() { core_->accept(); }
+void StatusServer::start() {
+  std::weak_ptr<Core> weak = core_;
+  core_->acceptor.start([weak](tcp::socket socket) {
+    if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
+  });
+}
 
 void StatusServer::stop() {
   if (core_->stopped) return;
   core_->stopped = true;
-  boost::system::error_code ignored;
-  core_->acceptor.close(ignored);
+  core_->acceptor.stop();
   auto sessions = core_->sessions;
   for (const auto& s : sessions) s->close();
   core_->sessions.clear();
+  core_->reserve.close_all();
 }
 
 tcp::endpoint StatusServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
 std::size_t StatusServer::clients() const noexcept { return core_->sessions.size(); }
-std::uint64_t StatusServer::requests() const noexcept { return core_->requests; }
+std::uint64_t StatusServer::requests() const noexcept { return core_->counters.requests; }
+
+StatusServer::Counters StatusServer::counters() const {
+  Counters c = core_->counters;
+  c.clients = core_->sessions.size();
+  c.reserve_clients = core_->reserve.size();
+  c.reserve_evicted = core_->reserve.evicted();
+  c.accept_backoffs = core_->acceptor.backoffs();
+  return c;
+}
+
+json StatusServer::metrics() const {
+  const Counters c = counters();
+  return {{"clients", c.clients},
+          {"reserve_clients", c.reserve_clients},
+          {"requests", c.requests},
+          {"reserve_served", c.reserve_served},
+          {"reserve_refused", c.reserve_refused},
+          {"reserve_evicted", c.reserve_evicted},
+          {"line_timeouts", c.line_timeouts},
+          {"idle_timeouts", c.idle_timeouts},
+          {"accept_backoffs", c.accept_backoffs}};
+}
+
+// ---------------------------------------------------------------------------------------------------
+// The control requests.
 
 namespace {
-
-json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
 
 json to_reply(const CommandReply& r) {
   if (!r.ok) return error_reply(r.error);
   return {{"ok", true}, {"result", r.result}};
 }
 
+// Commands that change the cell. All but estop need the token.
 bool changes_cell(const std::string& cmd) {
   return cmd == "job.start" || cmd == "job.pause" || cmd == "job.resume" || cmd == "estop" || cmd == "reset";
 }
@@ -260,32 +418,54 @@ json start_job(Cell& cell, const json& req, const sim::CellParams& params) {
   }
 }
 
-json answer_control_request(Cell& cell, const std::string& token, const json& req, const std::string& cmd) {
+// A stop button: anyone who reaches the port may press it, whatever else the request holds.
+json emergency_stop(Cell& cell, const json& req, const std::string& peer) {
+  const auto it = req.find("reason");
+  const StopReason reason = sanitize_stop_reason(it == req.end() ? nullptr : &*it);
+  if (!reason.problem.empty()) spdlog::warn("control: estop from {}: {}; recorded as '{}'", peer, reason.problem, reason.text);
+  return to_reply(cell.estop("estop: " + reason.text));
+}
+
+// Parses limit and cursor; nullopt with error set on a bad value.
+std::optional<HistoryQuery> history_query(const json& req, std::string& error) {
+  HistoryQuery q;
+  if (const auto it = req.find("limit"); it != req.end()) {
+    if (!it->is_number_integer()) {
+      error = "limit: expected an integer";
+      return std::nullopt;
+    }
+    // Larger limits are capped, not refused: the reply says where the next page starts.
+    q.limit = static_cast<int>(std::clamp<std::int64_t>(it->get<std::int64_t>(), 1, kMaxHistoryPage));
+  }
+  if (const auto it = req.find("cursor"); it != req.end() && !it->is_null()) {
+    if (!it->is_number_integer() || it->get<std::int64_t>() < 1) {
+      error = "cursor: expected a next_cursor from a previous reply (a positive integer)";
+      return std::nullopt;
+    }
+    q.cursor = it->get<std::int64_t>();
+  }
+  return q;
+}
+
+json answer_control_request(Cell& cell, const std::string& token, const ControlHooks& hooks, const json& req,
+                            const std::string& cmd, const std::string& peer) {
   try {
     if (cmd == "status") return {{"ok", true}, {"result", cell.status()}};
-    if (cmd == "metrics") return {{"ok", true}, {"result", cell.metrics()}};
-    if (cmd == "history") {
-      int limit = 20;
-      if (const auto it = req.find("limit"); it != req.end()) {
-        if (!it->is_number_integer()) return error_reply("limit: expected an integer");
-        limit = std::clamp(it->get<int>(), 1, 1000);
+    if (cmd == "metrics") {
+      json result = cell.metrics();
+      if (hooks.metrics_extra && result.is_object()) {
+        const json extra = hooks.metrics_extra();
+        if (extra.is_object())
+          for (const auto& [k, v] : extra.items()) result[k] = v;
       }
-      return {{"ok", true}, {"result", {{"jobs", cell.history(limit)}}}};
+      return {{"ok", true}, {"result", std::move(result)}};
     }
+    if (cmd == "estop") return emergency_stop(cell, req, peer);
     if (!changes_cell(cmd)) return error_reply("unknown command '" + cmd + "'");
     if (!token_matches(token, req)) return error_reply("missing or wrong token");
     if (cmd == "job.start") return start_job(cell, req, cell.params());
     if (cmd == "job.pause") return to_reply(cell.pause());
     if (cmd == "job.resume") return to_reply(cell.resume());
-    if (cmd == "estop") {
-      std::string reason = "estop requested by a control client";
-      if (const auto it = req.find("reason"); it != req.end()) {
-        if (!it->is_string() || it->get_ref<const std::string&>().size() > 200)
-          return error_reply("reason: expected a string of at most 200 characters");
-        if (!it->get_ref<const std::string&>().empty()) reason = "estop: " + it->get<std::string>();
-      }
-      return to_reply(cell.estop(reason));
-    }
     return to_reply(cell.reset());
   } catch (const std::exception& e) {
     // Only a bug gets here (e.g. a JSON type error); the connection and the cell stay usable.
@@ -295,21 +475,49 @@ json answer_control_request(Cell& cell, const std::string& token, const json& re
 
 }  // namespace
 
-json handle_control_request(Cell& cell, const std::string& token, std::string_view line, const std::string& peer) {
-  const json req = json::parse(line, nullptr, false);
-  if (req.is_discarded()) return error_reply("malformed JSON");
-  if (!req.is_object()) return error_reply("a request is a JSON object");
+json history_reply(const HistoryPage& page) {
+  if (!page.error.empty()) return error_reply("history: " + page.error);
+  json result = {{"jobs", page.jobs}};
+  if (page.next_cursor) result["next_cursor"] = *page.next_cursor;
+  return {{"ok", true}, {"result", std::move(result)}};
+}
+
+void handle_control_line(Cell& cell, const std::string& token, const ControlHooks& hooks, std::string_view line,
+                         const std::string& peer, const Reply& reply) {
+  json req;
+  if (is_valid_utf8(line)) {
+    req = json::parse(line, nullptr, false);
+  } else {
+    // A stray byte (in a reason, say) must not turn a stop into "malformed JSON".
+    spdlog::warn("control: request from {} is not valid UTF-8; bad bytes replaced by '?'", peer);
+    req = json::parse(repair_utf8(line), nullptr, false);
+  }
+  if (req.is_discarded()) return reply(error_reply("malformed JSON"));
+  if (!req.is_object()) return reply(error_reply("a request is a JSON object"));
   const auto cmd_it = req.find("cmd");
-  if (cmd_it == req.end() || !cmd_it->is_string()) return error_reply("missing \"cmd\"");
-  const std::string& cmd = cmd_it->get_ref<const std::string&>();
-  json reply = answer_control_request(cell, token, req, cmd);
+  if (cmd_it == req.end() || !cmd_it->is_string()) return reply(error_reply("missing \"cmd\""));
+  const std::string cmd = cmd_it->get<std::string>();
+  if (cmd == "history") {
+    std::string error;
+    const auto query = history_query(req, error);
+    if (!query) return reply(error_reply(error));
+    if (!hooks.history) return reply(error_reply("history: no record reader here"));
+    return hooks.history(*query, reply);
+  }
+  json r = answer_control_request(cell, token, hooks, req, cmd, peer);
   if (changes_cell(cmd)) {
-    if (reply.value("ok", false))
+    if (r.value("ok", false))
       spdlog::info("control: {} from {}: ok", cmd, peer);
     else
-      spdlog::warn("control: {} from {}: refused: {}", cmd, peer, reply.value("error", std::string()));
+      spdlog::warn("control: {} from {}: refused: {}", cmd, peer, r.value("error", std::string()));
   }
-  return reply;
+  reply(std::move(r));
+}
+
+json handle_control_request(Cell& cell, const std::string& token, std::string_view line, const std::string& peer) {
+  json out;
+  handle_control_line(cell, token, ControlHooks{}, line, peer, [&out](json r) { out = std::move(r); });
+  return out;
 }
 
 }  // namespace hbeam::daemon

@@ -13,6 +13,7 @@
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/daemon/line_framer.hpp"
 #include "hbeam/daemon/outbound_queue.hpp"
+#include "hbeam/daemon/server_guard.hpp"
 
 namespace hbeam::daemon {
 
@@ -40,8 +41,6 @@ bool is_normal_close(const boost::system::error_code& ec) {
          ec == asio::error::broken_pipe;
 }
 
-// Longest alert reason kept (the rest is cut): it goes into the log and the fault record.
-constexpr std::size_t kMaxReason = 256;
 // Most messages written by one gathered write.
 constexpr std::size_t kMaxBatch = 64;
 
@@ -49,17 +48,19 @@ constexpr std::size_t kMaxBatch = 64;
 
 struct TwinServer::Core : std::enable_shared_from_this<TwinServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, TelemetrySource t, AlertHandler a)
-      : acceptor(io, ep), timer(io), options(o), telemetry(std::move(t)), alert(std::move(a)) {}
-  void accept();
+      : acceptor(io, ep), timer(io), options(o), telemetry(std::move(t)), alert(std::move(a)), reserve(o.reserve_clients) {}
+  void admit(tcp::socket socket);
   void schedule_telemetry();
   void send_telemetry();
-  tcp::acceptor acceptor;
+  AcceptLoop acceptor;
   asio::steady_timer timer;
   Clock::time_point next_telemetry{};
   Options options;
   TelemetrySource telemetry;
   AlertHandler alert;
   std::set<std::shared_ptr<TwinSession>> sessions;
+  PeerCounts peers;
+  ReservePool reserve;  // connections beyond max_clients: one alert line each
   Counters counters;
   std::uint64_t next_id = 0;
   bool stopped = false;
@@ -69,19 +70,38 @@ namespace {
 
 class TwinSession : public std::enable_shared_from_this<TwinSession> {
  public:
-  TwinSession(tcp::socket socket, std::shared_ptr<TwinServer::Core> core, std::uint64_t id)
+  TwinSession(tcp::socket socket, const std::shared_ptr<TwinServer::Core>& core, std::uint64_t id, Lane lane)
       : socket_(std::move(socket)),
         write_timer_(socket_.get_executor()),
+        line_timer_(socket_.get_executor()),
         core_(core),
         id_(id),
+        lane_(lane),
         framer_(core->options.max_line),
         queue_(core->options.max_queued_events) {
     boost::system::error_code ec;
     const auto ep = socket_.remote_endpoint(ec);
     peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
+    if (!ec) address_ = ep.address();
   }
 
-  void start() { read(); }
+  // A reserve lane connection lives reserve_timeout at most: one alert line, then it closes.
+  void start(std::uint64_t reserve_id = 0) {
+    reserve_id_ = reserve_id;
+    if (lane_ == Lane::kReserve) {
+      auto core = core_.lock();
+      if (!core) return close();
+      line_timer_.expires_after(core->options.reserve_timeout);
+      line_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
+        if (ec || self->closed_) return;
+        if (self->done_) return self->close();
+        auto c = self->core_.lock();
+        self->finish(error_line("too many twin clients (max " + std::to_string(c ? c->options.max_clients : 0) +
+                                "): this connection may send one alert line, at once"));
+      });
+    }
+    read();
+  }
 
   void close() {
     if (closed_) return;
@@ -90,9 +110,20 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
     socket_.shutdown(tcp::socket::shutdown_both, ignored);
     socket_.close(ignored);
     write_timer_.cancel();
+    line_timer_.cancel();
     queue_.clear();
-    if (auto core = core_.lock()) core->sessions.erase(shared_from_this());
+    auto self = shared_from_this();  // the containers below may hold the last reference
+    if (auto core = core_.lock()) {
+      if (lane_ == Lane::kReserve) {
+        if (!served_) ++core->counters.rejected;
+        core->reserve.remove(reserve_id_);
+      } else if (core->sessions.erase(self) > 0) {
+        core->peers.remove(address_);
+      }
+    }
   }
+
+  [[nodiscard]] const asio::ip::address& address() const noexcept { return address_; }
 
   // An event or a reply: kept in order; when the queue is full the oldest is dropped.
   void push_event(Message m) {
@@ -144,28 +175,74 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
         return self->close();
       }
       self->consume(std::string_view(self->rx_.data(), n));
-      if (!self->closed_) self->read();
+      if (!self->closed_ && !self->done_) self->read();
     });
   }
 
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    while (!closed_) {
+    while (!closed_ && !done_) {
       const LineFramer::Result r = framer_.next(data);
-      if (r == LineFramer::Result::kNeedMore) return;
+      if (r == LineFramer::Result::kNeedMore) break;
+      ++lines_;
       if (r == LineFramer::Result::kTooLong) {
         ++core->counters.errors;
         push_event(make_message(error_line("line too long (max " + std::to_string(framer_.max_line()) + " bytes)")));
         continue;
       }
+      if (r == LineFramer::Result::kNulByte) {
+        ++core->counters.errors;
+        push_event(make_message(error_line("line holds a NUL byte (at byte " +
+                                           std::to_string(framer_.line().find('\0')) + "): refused")));
+        continue;
+      }
       if (!framer_.line().empty()) handle(*core, framer_.line());
     }
+    update_line_deadline(*core);
+  }
+
+  // The line deadline runs from a line's first byte to its end; trickling bytes cannot extend it.
+  void update_line_deadline(TwinServer::Core& core) {
+    if (closed_ || lane_ == Lane::kReserve) return;  // the reserve lane has its own, shorter deadline
+    if (!framer_.mid_line()) {
+      if (line_armed_) line_timer_.cancel();
+      line_armed_ = false;
+      return;
+    }
+    if (line_armed_) return;
+    line_armed_ = true;
+    const std::uint64_t line = lines_;
+    line_timer_.expires_after(core.options.line_timeout);
+    line_timer_.async_wait([self = shared_from_this(), line](const boost::system::error_code& ec) {
+      if (ec || self->closed_ || self->lines_ != line) return;
+      self->line_armed_ = false;
+      auto c = self->core_.lock();
+      if (!c) return self->close();
+      ++c->counters.line_timeouts;
+      spdlog::warn("twin client {}: line not finished within {} ms: closed", self->peer_,
+                   c->options.line_timeout.count());
+      self->finish(error_line("line not finished within " + std::to_string(c->options.line_timeout.count()) +
+                              " ms of its first byte"));
+    });
+  }
+
+  // The last message to this client: written, then the connection closes.
+  void finish(const json& message) {
+    done_ = true;
+    close_after_write_ = true;
+    push_event(make_message(message));
   }
 
   void handle(TwinServer::Core& core, const std::string& line) {
-    const json req = json::parse(line, nullptr, false);
+    // A stray byte (in a reason, say) must not turn an alert into "malformed JSON".
+    const json req = json::parse(is_valid_utf8(line) ? line : repair_utf8(line), nullptr, false);
     std::string error;
+    const bool alert = req.is_object() && req.contains("type") && req["type"] == "alert";
+    if (lane_ == Lane::kReserve && !alert) {
+      return finish(error_line("too many twin clients (max " + std::to_string(core.options.max_clients) +
+                               "): only an alert is served on this connection"));
+    }
     if (req.is_discarded()) {
       error = "malformed JSON";
     } else if (!req.is_object()) {
@@ -174,22 +251,31 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
       error = "missing \"type\" (\"alert\" or \"ping\")";
     } else if (req["type"] == "ping") {
       return push_event(make_message({{"type", "pong"}}));
-    } else if (req["type"] == "alert") {
-      std::string reason = "collision-risk alert";
-      if (const auto it = req.find("reason"); it != req.end()) {
-        if (!it->is_string() || it->get_ref<const std::string&>().empty()) {
-          error = "alert: \"reason\" must be a non-empty string";
-        } else {
-          reason = it->get<std::string>().substr(0, kMaxReason);
-        }
-      }
-      if (error.empty()) {
+    } else if (alert) {
+      if (!core.options.remote_alerts && !address_.is_loopback()) {
+        ++core.counters.alerts_refused;
+        spdlog::warn("twin client {}: alert refused: alerts from other hosts are off (twin_remote_alerts)", peer_);
+        error = "alerts from other hosts are off (twin_remote_alerts); send {\"cmd\":\"estop\"} to the status port";
+        if (lane_ == Lane::kReserve) return finish(error_line(error));
+      } else {
+        // A stop is never refused for its payload: a bad reason is replaced, and that is logged.
+        const auto it = req.find("reason");
+        StopReason reason = sanitize_stop_reason(it == req.end() ? nullptr : &*it);
+        if (it == req.end()) reason.text = "collision-risk alert";
+        if (!reason.problem.empty())
+          spdlog::warn("twin client {}: alert: {}; recorded as '{}'", peer_, reason.problem, reason.text);
         ++core.counters.alerts;
-        spdlog::warn("twin client {}: collision-risk alert: {}", peer_, reason);
-        json reply = core.alert ? core.alert(peer_, reason) : json::object();
+        spdlog::warn("twin client {}: collision-risk alert: {}", peer_, reason.text);
+        json reply = core.alert ? core.alert(peer_, reason.text) : json::object();
         if (!reply.is_object()) reply = json::object();
         reply["type"] = "alert.ack";
-        reply["reason"] = reason;
+        reply["reason"] = reason.text;
+        if (!reason.problem.empty()) reply["reason_replaced"] = reason.problem;
+        if (lane_ == Lane::kReserve) {
+          served_ = true;
+          ++core.counters.reserve_served;
+          return finish(reply);
+        }
         return push_event(make_message(reply));
       }
     } else {
@@ -201,7 +287,11 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
   void write() {
     auto core = core_.lock();
-    if (!core || closed_ || queue_.empty()) return;
+    if (!core || closed_) return;
+    if (queue_.empty()) {
+      if (close_after_write_) close();
+      return;
+    }
     writing_ = true;
     inflight_.clear();
     buffers_.clear();
@@ -242,9 +332,18 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
   tcp::socket socket_;
   asio::steady_timer write_timer_;
+  asio::steady_timer line_timer_;  // the line deadline (normal lane) or the whole life (reserve lane)
   std::weak_ptr<TwinServer::Core> core_;
   std::uint64_t id_;
+  Lane lane_;
+  std::uint64_t reserve_id_ = 0;
   std::string peer_;
+  asio::ip::address address_;
+  std::uint64_t lines_ = 0;  // lines ended so far (tells the line deadline which line it was for)
+  bool line_armed_ = false;
+  bool done_ = false;        // no more lines are read
+  bool served_ = false;      // reserve lane: its alert was served
+  bool close_after_write_ = false;
   std::array<char, 4096> rx_{};
   LineFramer framer_;
   OutboundQueue queue_;  // the slow-client rule
@@ -262,33 +361,26 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
 }  // namespace
 
-void TwinServer::Core::accept() {
-  acceptor.async_accept([self = shared_from_this()](const boost::system::error_code& ec, tcp::socket socket) {
-    if (self->stopped) return;
-    if (!ec) {
-      boost::system::error_code ignored;
-      if (self->sessions.size() >= self->options.max_clients) {
-        ++self->counters.rejected;
-        // One best-effort line (it fits any socket buffer), then close: the client learns why.
-        const std::string text = error_line("too many twin clients (max " +
-                                            std::to_string(self->options.max_clients) + ")").dump() + "\n";
-        socket.non_blocking(true, ignored);
-        (void)socket.write_some(asio::buffer(text), ignored);
-        socket.close(ignored);
-      } else {
-        socket.set_option(tcp::no_delay(true), ignored);
-        if (self->options.send_buffer_bytes > 0)
-          socket.set_option(asio::socket_base::send_buffer_size(self->options.send_buffer_bytes), ignored);
-        ++self->counters.accepted;
-        auto s = std::make_shared<TwinSession>(std::move(socket), self, ++self->next_id);
-        self->sessions.insert(s);
-        s->start();
-      }
-    } else if (ec == asio::error::operation_aborted) {
-      return;
-    }
-    self->accept();
-  });
+void TwinServer::Core::admit(tcp::socket socket) {
+  boost::system::error_code ec;
+  const auto ep = socket.remote_endpoint(ec);
+  if (ec) return;  // already gone
+  const ConnectionLimits limits{options.max_clients, options.max_clients_per_peer, options.reserve_clients};
+  const Lane lane = choose_lane(limits, sessions.size(), peers.count(ep.address()), ep.address());
+  boost::system::error_code ignored;
+  socket.set_option(tcp::no_delay(true), ignored);
+  if (lane == Lane::kReserve) {
+    // Not a viewer (no telemetry): it may send one alert within reserve_timeout, then it closes.
+    auto s = std::make_shared<TwinSession>(std::move(socket), shared_from_this(), 0, lane);
+    return s->start(reserve.add([s] { s->close(); }));
+  }
+  if (options.send_buffer_bytes > 0)
+    socket.set_option(asio::socket_base::send_buffer_size(options.send_buffer_bytes), ignored);
+  ++counters.accepted;
+  auto s = std::make_shared<TwinSession>(std::move(socket), shared_from_this(), ++next_id, lane);
+  sessions.insert(s);
+  peers.add(s->address());
+  s->start();
 }
 
 void TwinServer::Core::schedule_telemetry() {
@@ -327,7 +419,10 @@ TwinServer::TwinServer(asio::io_context& io, const tcp::endpoint& endpoint, Opti
 TwinServer::~TwinServer() { stop(); }
 
 void TwinServer::start() {
-  core_->accept();
+  std::weak_ptr<Core> weak = core_;
+  core_->acceptor.start([weak](tcp::socket socket) {
+    if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
+  });
   core_->next_telemetry = Clock::now();
   core_->schedule_telemetry();
 }
@@ -335,12 +430,12 @@ void TwinServer::start() {
 void TwinServer::stop() {
   if (core_->stopped) return;
   core_->stopped = true;
-  boost::system::error_code ignored;
-  core_->acceptor.close(ignored);
+  core_->acceptor.stop();
   core_->timer.cancel();
   auto sessions = core_->sessions;
   for (const auto& s : sessions) s->close();
   core_->sessions.clear();
+  core_->reserve.close_all();
 }
 
 void TwinServer::publish_event(const json& event) {
@@ -357,6 +452,7 @@ tcp::endpoint TwinServer::local_endpoint() const { return core_->acceptor.local_
 TwinServer::Counters TwinServer::counters() const {
   Counters c = core_->counters;
   c.clients = core_->sessions.size();
+  c.accept_backoffs = core_->acceptor.backoffs();
   return c;
 }
 
@@ -367,6 +463,10 @@ json TwinServer::metrics() const {
   return {{"clients", c.clients},
           {"accepted", c.accepted},
           {"rejected", c.rejected},
+          {"reserve_served", c.reserve_served},
+          {"line_timeouts", c.line_timeouts},
+          {"alerts_refused", c.alerts_refused},
+          {"accept_backoffs", c.accept_backoffs},
           {"closed_slow", c.closed_slow},
           {"telemetry_built", c.telemetry_built},
           {"telemetry_sent", c.telemetry_sent},

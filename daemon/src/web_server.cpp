@@ -14,6 +14,7 @@
 
 #include "hbeam/daemon/outbound_queue.hpp"
 #include "hbeam/daemon/prometheus.hpp"
+#include "hbeam/daemon/server_guard.hpp"
 
 namespace hbeam::daemon {
 
@@ -156,6 +157,72 @@ std::string_view content_type_for(std::string_view filename) noexcept {
 
 namespace {
 
+// A host name as compared: lower case, no trailing dot.
+std::string normal_name(std::string_view name) {
+  std::string n = lower(name);
+  if (!n.empty() && n.back() == '.') n.pop_back();
+  return n;
+}
+
+// Splits "name[:port]" or "[v6][:port]"; false when malformed.
+bool split_host(std::string_view host, std::string& name, std::optional<std::uint16_t>& port) {
+  std::string_view rest;
+  if (!host.empty() && host.front() == '[') {
+    const auto close = host.find(']');
+    if (close == std::string_view::npos) return false;
+    name = std::string(host.substr(1, close - 1));
+    rest = host.substr(close + 1);
+    if (!rest.empty() && rest.front() != ':') return false;
+  } else {
+    const auto colon = host.rfind(':');
+    if (colon != std::string_view::npos && host.find(':') != colon) return false;  // bare IPv6: malformed
+    name = std::string(host.substr(0, colon));
+    if (colon != std::string_view::npos) rest = host.substr(colon);
+  }
+  if (!rest.empty()) {
+    rest.remove_prefix(1);
+    if (rest.empty() || rest.size() > 5) return false;
+    unsigned v = 0;
+    for (const char c : rest) {
+      if (c < '0' || c > '9') return false;
+      v = v * 10U + static_cast<unsigned>(c - '0');
+    }
+    if (v > 65535U) return false;
+    port = static_cast<std::uint16_t>(v);
+  }
+  return !name.empty();
+}
+
+}  // namespace
+
+bool host_allowed(std::string_view host, const tcp::endpoint& bound, const std::vector<std::string>& names) {
+  while (!host.empty() && (host.back() == ' ' || host.back() == '\t')) host.remove_suffix(1);
+  while (!host.empty() && (host.front() == ' ' || host.front() == '\t')) host.remove_prefix(1);
+  std::string name;
+  std::optional<std::uint16_t> port;
+  if (!split_host(host, name, port)) return false;
+  name = normal_name(name);
+  const std::uint16_t effective_port = port.value_or(80);
+  for (const auto& entry : names) {  // configured names: "name" (bound port) or "name:port"
+    std::string ename;
+    std::optional<std::uint16_t> eport;
+    if (!split_host(entry, ename, eport)) continue;
+    if (normal_name(ename) == name && effective_port == eport.value_or(bound.port())) return true;
+  }
+  if (effective_port != bound.port()) return false;
+  const auto& a = bound.address();
+  boost::system::error_code ec;
+  const auto literal = asio::ip::make_address(name, ec);
+  if (!ec) {
+    // An IP literal cannot be rebound by DNS: on a wildcard bind any is fine, else ours (or loopback on loopback).
+    if (a.is_unspecified()) return true;
+    return literal == a || (a.is_loopback() && literal.is_loopback());
+  }
+  return name == "localhost" && (a.is_loopback() || a.is_unspecified());
+}
+
+namespace {
+
 int hex_value(char c) {
   if (c >= '0' && c <= '9') return c - '0';
   if (c >= 'a' && c <= 'f') return c - 'a' + 10;
@@ -242,8 +309,8 @@ class WsSession;
 
 struct WebServer::Core : std::enable_shared_from_this<WebServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, Callbacks c)
-      : acceptor(io, ep), timer(io), options(std::move(o)), callbacks(std::move(c)) {}
-  void accept();
+      : acceptor(io, ep), timer(io), options(std::move(o)), callbacks(std::move(c)), reserve(options.reserve_connections) {}
+  void admit(tcp::socket socket);
   void schedule_telemetry();
   void fan_out(const Message& m, bool telemetry);
   std::uint64_t add_connection(const std::shared_ptr<Connection>& c) {
@@ -252,12 +319,15 @@ struct WebServer::Core : std::enable_shared_from_this<WebServer::Core> {
   }
   void remove_connection(std::uint64_t id) { connections.erase(id); }
 
-  tcp::acceptor acceptor;
+  AcceptLoop acceptor;
   asio::steady_timer timer;
   Clock::time_point next_telemetry{};
   Options options;
   Callbacks callbacks;
+  PeerCounts peers;     // open connections per address (HTTP and WebSocket)
+  ReservePool reserve;  // connections beyond the limits: one request each, only /healthz
   fs::path root;  // canonical web root, empty when none
+  tcp::endpoint bound;  // the bound address and real port: what a Host header must name
   std::map<std::uint64_t, std::weak_ptr<Connection>> connections;
   std::set<std::shared_ptr<WsSession>> sessions;  // handshaken WebSocket clients
   Counters counters;
@@ -279,21 +349,27 @@ std::string peer_of(const tcp::socket& s) {
 
 class WsSession : public Connection, public std::enable_shared_from_this<WsSession> {
  public:
-  WsSession(beast::tcp_stream stream, std::shared_ptr<WebServer::Core> core, std::string peer)
+  WsSession(beast::tcp_stream stream, std::shared_ptr<WebServer::Core> core, std::string peer,
+            asio::ip::address address)
       : ws_(std::move(stream)),
         write_timer_(ws_.get_executor()),
         core_(core),
         peer_(std::move(peer)),
+        address_(std::move(address)),
         queue_(core->options.max_queued_events) {}
 
   ~WsSession() override {
-    if (auto core = core_.lock()) core->remove_connection(id_);
+    if (auto core = core_.lock()) {
+      core->remove_connection(id_);
+      core->peers.remove(address_);
+    }
   }
 
   void run(http::request<http::string_body> req) {
     auto core = core_.lock();
     if (!core) return;
     id_ = core->add_connection(shared_from_this());
+    core->peers.add(address_);
     req_ = std::move(req);
     beast::get_lowest_layer(ws_).expires_never();  // the websocket stream's own timeouts take over
     websocket::stream_base::timeout t{};
@@ -396,6 +472,7 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
   asio::steady_timer write_timer_;
   std::weak_ptr<WebServer::Core> core_;
   std::string peer_;
+  asio::ip::address address_;
   std::uint64_t id_ = 0;
   http::request<http::string_body> req_;
   beast::flat_buffer rx_;
@@ -410,17 +487,38 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
 
 class HttpSession : public Connection, public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(tcp::socket socket, std::shared_ptr<WebServer::Core> core)
-      : peer_(peer_of(socket)), stream_(std::move(socket)), core_(std::move(core)) {}
-
-  ~HttpSession() override {
-    if (auto core = core_.lock()) core->remove_connection(id_);
+  HttpSession(tcp::socket socket, std::shared_ptr<WebServer::Core> core, Lane lane)
+      : peer_(peer_of(socket)), stream_(std::move(socket)), core_(std::move(core)), lane_(lane) {
+    boost::system::error_code ec;
+    const auto ep = stream_.socket().remote_endpoint(ec);
+    if (!ec) address_ = ep.address();
   }
 
+  ~HttpSession() override {
+    if (auto core = core_.lock()) {
+      if (lane_ == Lane::kReserve) {
+        if (!served_) ++core->counters.connections_refused;
+        core->reserve.remove(reserve_id_);
+      } else {
+        core->remove_connection(id_);
+        core->peers.remove(address_);
+      }
+    }
+  }
+
+  // Reserve lane: not counted as a connection; one request within reserve_timeout, only /healthz.
   void start() {
     auto core = core_.lock();
     if (!core) return;
-    id_ = core->add_connection(shared_from_this());
+    if (lane_ == Lane::kReserve) {
+      std::weak_ptr<HttpSession> weak = shared_from_this();
+      reserve_id_ = core->reserve.add([weak] {
+        if (auto s = weak.lock()) s->close();
+      });
+    } else {
+      id_ = core->add_connection(shared_from_this());
+      core->peers.add(address_);
+    }
     read();
   }
 
@@ -439,7 +537,8 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
     parser_.emplace();
     parser_->header_limit(static_cast<std::uint32_t>(std::min<std::size_t>(core->options.max_header, 0xFFFFFFFFU)));
     parser_->body_limit(core->options.max_message);
-    stream_.expires_after(core->options.read_timeout);
+    // The whole request within the deadline, however slowly it trickles in.
+    stream_.expires_after(lane_ == Lane::kReserve ? core->options.reserve_timeout : core->options.read_timeout);
     http::async_read(stream_, buffer_, *parser_,
                      [self = shared_from_this()](const boost::system::error_code& ec, std::size_t) {
                        self->on_read(ec);
@@ -484,6 +583,25 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
       return reply_error(http::status::bad_request, "bad request target", false, &req);
     const std::string path = target.substr(0, std::min(target.find('?'), target.find('#')));
 
+    if (lane_ == Lane::kReserve) {
+      if (path == "/healthz" && req.method() == http::verb::get) {
+        served_ = true;
+        ++core.counters.reserve_served;
+        return send(health_response(core, req), false);
+      }
+      return reply_error(http::status::service_unavailable, "too many web connections", false, &req);
+    }
+    // DNS rebinding: a page from another origin reaching us under its own name. /healthz stays open.
+    if (path != "/healthz") {
+      const auto host = req.find(http::field::host);
+      if (host != req.end() && !host_allowed(host->value(), core.bound, core.options.allowed_hosts)) {
+        ++core.counters.wrong_host;
+        spdlog::warn("web client {}: Host '{}' is not this server: 421", peer_, std::string(host->value()));
+        return reply_error(http::status::misdirected_request,
+                           "Host '" + std::string(host->value()) + "' is not this server (see web_hosts)", false, &req);
+      }
+    }
+
     if (websocket::is_upgrade(req)) {
       if (path != "/ws") return reply_error(http::status::not_found, "no WebSocket at " + path, false, &req);
       if (!origin_allowed(core, req)) {
@@ -498,7 +616,7 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
                            "too many web clients (max " + std::to_string(core.options.max_clients) + ")", false, &req);
       }
       // The connection becomes a WebSocket session; this HTTP session ends here.
-      auto ws = std::make_shared<WsSession>(std::move(stream_), core.shared_from_this(), peer_);
+      auto ws = std::make_shared<WsSession>(std::move(stream_), core.shared_from_this(), peer_, address_);
       closed_ = true;
       ws->run(std::move(req));
       return;
@@ -521,16 +639,7 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
       res.set(http::field::content_type, prometheus::kContentType);
       return send(std::move(res), keep);
     }
-    if (path == "/healthz") {
-      std::optional<std::string> reason;
-      try {
-        if (core.callbacks.health) reason = core.callbacks.health();
-      } catch (const std::exception& e) {
-        reason = std::string("health check failed: ") + e.what();
-      }
-      if (!reason) return send(make_text(http::status::ok, "ok\n", req), keep);
-      return send(make_text(http::status::service_unavailable, *reason + "\n", req), keep);
-    }
+    if (path == "/healthz") return send(health_response(core, req), keep);
     if (path == "/status") {
       json body;
       try {
@@ -568,6 +677,18 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
       res.set("Content-Security-Policy", kHtmlPolicy);
     res.prepare_payload();
     send(std::move(res), keep);
+  }
+
+  static http::response<http::string_body> health_response(const WebServer::Core& core,
+                                                           const http::request<http::string_body>& req) {
+    std::optional<std::string> reason;
+    try {
+      if (core.callbacks.health) reason = core.callbacks.health();
+    } catch (const std::exception& e) {
+      reason = std::string("health check failed: ") + e.what();
+    }
+    if (!reason) return make_text(http::status::ok, "ok\n", req);
+    return make_text(http::status::service_unavailable, *reason + "\n", req);
   }
 
   static http::response<http::string_body> make_text(http::status status, std::string body,
@@ -638,6 +759,10 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
   std::array<char, 4096> drain_{};
+  Lane lane_;
+  asio::ip::address address_;
+  std::uint64_t reserve_id_ = 0;
+  bool served_ = false;  // reserve lane: /healthz answered
   bool closed_ = false;
 };
 
@@ -645,31 +770,18 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
 
 // ---------------------------------------------------------------------------------------------------
 
-void WebServer::Core::accept() {
-  acceptor.async_accept([self = shared_from_this()](const boost::system::error_code& ec, tcp::socket socket) {
-    if (self->stopped) return;
-    if (!ec) {
-      boost::system::error_code ignored;
-      if (self->connections.size() >= self->options.max_connections) {
-        ++self->counters.connections_refused;
-        // One best-effort answer (it fits any socket buffer), then close: the client learns why.
-        static constexpr std::string_view kBusy =
-            "HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\nContent-Length: 25\r\n"
-            "Connection: close\r\n\r\ntoo many web connections\n";
-        socket.non_blocking(true, ignored);
-        (void)socket.write_some(asio::buffer(kBusy), ignored);
-        socket.close(ignored);
-      } else {
-        socket.set_option(tcp::no_delay(true), ignored);
-        if (self->options.send_buffer_bytes > 0)
-          socket.set_option(asio::socket_base::send_buffer_size(self->options.send_buffer_bytes), ignored);
-        std::make_shared<HttpSession>(std::move(socket), self)->start();
-      }
-    } else if (ec == asio::error::operation_aborted) {
-      return;
-    }
-    self->accept();
-  });
+void WebServer::Core::admit(tcp::socket socket) {
+  boost::system::error_code ec;
+  const auto ep = socket.remote_endpoint(ec);
+  if (ec) return;  // already gone
+  const ConnectionLimits limits{options.max_connections, options.max_connections_per_peer,
+                                options.reserve_connections};
+  const Lane lane = choose_lane(limits, connections.size(), peers.count(ep.address()), ep.address());
+  boost::system::error_code ignored;
+  socket.set_option(tcp::no_delay(true), ignored);
+  if (options.send_buffer_bytes > 0)
+    socket.set_option(asio::socket_base::send_buffer_size(options.send_buffer_bytes), ignored);
+  std::make_shared<HttpSession>(std::move(socket), shared_from_this(), lane)->start();
 }
 
 void WebServer::Core::fan_out(const Message& m, bool telemetry) {
@@ -719,12 +831,16 @@ WebServer::WebServer(asio::io_context& io, const tcp::endpoint& endpoint, Option
   }
   core_ = std::make_shared<Core>(io, endpoint, std::move(options), std::move(callbacks));
   core_->root = std::move(root);
+  core_->bound = core_->acceptor.local_endpoint();
 }
 
 WebServer::~WebServer() { stop(); }
 
 void WebServer::start() {
-  core_->accept();
+  std::weak_ptr<Core> weak = core_;
+  core_->acceptor.start([weak](tcp::socket socket) {
+    if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
+  });
   core_->next_telemetry = Clock::now();
   core_->schedule_telemetry();
 }
@@ -732,9 +848,9 @@ void WebServer::start() {
 void WebServer::stop() {
   if (core_->stopped) return;
   core_->stopped = true;
-  boost::system::error_code ignored;
-  core_->acceptor.close(ignored);
+  core_->acceptor.stop();
   core_->timer.cancel();
+  core_->reserve.close_all();
   std::vector<std::shared_ptr<Connection>> open;
   for (const auto& [id, weak] : core_->connections)
     if (auto c = weak.lock()) open.push_back(std::move(c));
@@ -762,6 +878,7 @@ WebServer::Counters WebServer::counters() const {
   Counters c = core_->counters;
   c.clients = core_->sessions.size();
   c.connections = core_->connections.size();
+  c.accept_backoffs = core_->acceptor.backoffs();
   return c;
 }
 
@@ -774,6 +891,9 @@ json WebServer::metrics() const {
           {"ws_accepted", c.ws_accepted},
           {"ws_refused", c.ws_refused},
           {"connections_refused", c.connections_refused},
+          {"reserve_served", c.reserve_served},
+          {"wrong_host", c.wrong_host},
+          {"accept_backoffs", c.accept_backoffs},
           {"published", c.published},
           {"sent", c.sent},
           {"telemetry_dropped", c.telemetry_dropped},

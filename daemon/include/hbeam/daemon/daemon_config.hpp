@@ -54,6 +54,8 @@ struct DaemonConfig {
   std::chrono::milliseconds backoff_max{5000};      ///< longest reconnect delay (wall)
   std::chrono::milliseconds client_idle_timeout{300000};  ///< drop a silent status client (wall)
   std::chrono::milliseconds client_write_timeout{2000};   ///< drop a client that does not read (wall)
+  /// A status or twin line must end this long after its first byte, or the client is dropped (wall).
+  std::chrono::milliseconds client_line_timeout{5000};
   std::size_t max_line = 65536;         ///< longest request line in bytes
   std::size_t max_clients = 64;         ///< status clients at once
   double telemetry_hz = 50.0;           ///< twin telemetry per second of cell (scaled) time, (0, 1000]
@@ -65,6 +67,11 @@ struct DaemonConfig {
   /// Origins besides the page's own allowed to open /ws ("http://host:port", exact, case-insensitive).
   std::vector<std::string> web_allowed_origins;
   std::size_t web_max_clients = 64;     ///< WebSocket clients at once
+  /// Host names (besides the bound address, and localhost on a loopback bind) the web server answers to:
+  /// "name" (on the web port) or "name:port". Another Host header gets 421 (DNS rebinding defence).
+  std::vector<std::string> web_hosts;
+  /// Accept twin alerts from non-loopback peers (a non-loopback bind). Off: refused, naming estop.
+  bool twin_remote_alerts = false;
 
   /// The defaults: G at 127.0.0.1:7500, W1..W4 at 7501..7504.
   DaemonConfig();
@@ -100,7 +107,9 @@ struct CommandLine {
 [[nodiscard]] const char* usage() noexcept;
 
 /// Reads the control token from path, creating the file (mode 0600, a fresh random token) when it is
-/// missing; throws ConfigError when it cannot be read or created, or is empty.
+/// missing; throws ConfigError when it cannot be read or created, or is empty. An existing file is
+/// opened without following a symlink and refused unless it is a regular file owned by this user (or
+/// root) that group and others cannot access.
 [[nodiscard]] std::string load_or_create_token(const std::string& path);
 
 }  // namespace hbeam::daemon

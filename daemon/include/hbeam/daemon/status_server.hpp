@@ -1,7 +1,8 @@
 #pragma once
 /// @file The status and control server: JSON lines over TCP. One request object per line, one reply
-/// object per line. Framing errors (oversized lines) are answered here; the requests themselves by
-/// handle_control_request.
+/// object per line, in order. Framing errors (oversized lines, NUL bytes, lines not finished in time)
+/// are answered here; the requests themselves by handle_control_line. When every slot is taken a new
+/// connection still gets the reserve lane, where one estop or status line is served.
 
 #include "hbeam/station/detail/asio.hpp"  // first: see there
 
@@ -14,12 +15,16 @@
 #include <string>
 #include <string_view>
 
+#include "hbeam/daemon/record_reader.hpp"
+
 namespace hbeam::daemon {
 
 class Cell;
 
-/// Answers one request line (without its newline) from peer ("address:port") with one reply object.
-using LineHandler = std::function<nlohmann::json(std::string_view line, const std::string& peer)>;
+/// Sends the reply to one request line; call it once, now or later, on the server's io_context thread.
+using Reply = std::function<void(nlohmann::json reply)>;
+/// Answers one request line (without its newline) from peer ("address:port") by calling reply once.
+using LineHandler = std::function<void(std::string_view line, const std::string& peer, Reply reply)>;
 
 /// A JSON-lines server on a caller's io_context (single-threaded use).
 class StatusServer {
@@ -27,10 +32,27 @@ class StatusServer {
   /// Limits and deadlines (wall time).
   struct Options {
     std::size_t max_line = 65536;                    ///< longer lines get an error reply and are skipped
-    std::size_t max_clients = 64;                    ///< further connections are closed at once
+    std::size_t max_clients = 64;                    ///< normal slots; further connections get the reserve lane
+    std::size_t max_clients_per_peer = 16;           ///< normal slots per non-loopback address (0: no limit)
+    std::size_t reserve_clients = 8;                 ///< reserve lane connections at once (oldest closed first)
     std::size_t max_output = 1 << 20;                ///< a client with more unsent bytes is dropped
-    std::chrono::milliseconds idle_timeout{300000};  ///< a client silent this long is dropped
+    std::chrono::milliseconds idle_timeout{300000};  ///< a client sending no request this long is dropped
+    std::chrono::milliseconds line_timeout{5000};    ///< a line not finished this long after its first byte
+    std::chrono::milliseconds reserve_timeout{2000};  ///< a reserve lane connection's whole life
     std::chrono::milliseconds write_timeout{2000};   ///< a write not done this long drops the client
+  };
+
+  /// Counters since start.
+  struct Counters {
+    std::size_t clients = 0;            ///< normal connections now
+    std::size_t reserve_clients = 0;    ///< reserve lane connections now
+    std::uint64_t requests = 0;         ///< request lines answered (both lanes)
+    std::uint64_t reserve_served = 0;   ///< estop or status lines served on the reserve lane
+    std::uint64_t reserve_refused = 0;  ///< reserve lane connections closed without service
+    std::uint64_t reserve_evicted = 0;  ///< reserve lane connections closed for a newer one
+    std::uint64_t line_timeouts = 0;    ///< connections closed by the line deadline
+    std::uint64_t idle_timeouts = 0;    ///< connections closed by the idle deadline
+    std::uint64_t accept_backoffs = 0;  ///< accept paused for want of descriptors
   };
 
   /// Binds and listens on endpoint (throws boost::system::system_error at start, e.g. port in use).
@@ -46,10 +68,14 @@ class StatusServer {
   void stop();
   /// The bound endpoint (real port when bound to 0).
   [[nodiscard]] boost::asio::ip::tcp::endpoint local_endpoint() const;
-  /// Clients connected now.
+  /// Normal clients connected now.
   [[nodiscard]] std::size_t clients() const noexcept;
   /// Requests answered so far.
   [[nodiscard]] std::uint64_t requests() const noexcept;
+  /// The counters now.
+  [[nodiscard]] Counters counters() const;
+  /// The counters as JSON (for the metrics reply).
+  [[nodiscard]] nlohmann::json metrics() const;
 
   struct Core;  ///< implementation, shared with sessions
 
@@ -57,10 +83,29 @@ class StatusServer {
   std::shared_ptr<Core> core_;
 };
 
-/// Answers one control request for cell: parses the JSON object, checks "cmd" and, for commands that
-/// change the cell, "token"; never throws. Replies {"ok": true, ...result} or {"ok": false, "error": ...}.
-/// Every command that changes the cell is logged with peer and its outcome (refusals too).
+/// What handle_control_line asks its caller for, beyond the cell.
+struct ControlHooks {
+  /// Fields merged into the metrics result (the servers' counters); may be empty.
+  std::function<nlohmann::json()> metrics_extra;
+  /// Answers a history page by calling reply with the whole reply object, now or later; empty: history
+  /// is refused.
+  std::function<void(const HistoryQuery& query, Reply reply)> history;
+};
+
+/// Answers one control request line for cell by calling reply once (history may reply later, through
+/// hooks.history). Checks "cmd" and, for start, pause, resume and reset, "token"; estop needs none and
+/// is never refused for its payload (a bad reason is replaced and logged). Never throws. Replies
+/// {"ok": true, "result": ...} or {"ok": false, "error": ...}. Every command that changes the cell is
+/// logged with peer and its outcome (refusals too).
+void handle_control_line(Cell& cell, const std::string& token, const ControlHooks& hooks, std::string_view line,
+                         const std::string& peer, const Reply& reply);
+
+/// handle_control_line without hooks, answered at once (history is refused: it needs a RecordReader).
 [[nodiscard]] nlohmann::json handle_control_request(Cell& cell, const std::string& token, std::string_view line,
                                                    const std::string& peer = "local");
+
+/// The reply object for a history page: {"ok": true, "result": {"jobs": [...], "next_cursor": C}}
+/// (next_cursor only when older jobs remain), or the page's error.
+[[nodiscard]] nlohmann::json history_reply(const HistoryPage& page);
 
 }  // namespace hbeam::daemon

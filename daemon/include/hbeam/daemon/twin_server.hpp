@@ -27,8 +27,15 @@ class TwinServer {
   /// Limits, rate and deadlines (wall time unless said otherwise).
   struct Options {
     std::chrono::nanoseconds telemetry_period{std::chrono::milliseconds(20)};  ///< wall time between telemetry
-    std::size_t max_clients = 128;                    ///< further connections get an error line and are closed
+    std::size_t max_clients = 128;                    ///< normal slots; further connections get the reserve lane
+    std::size_t max_clients_per_peer = 16;            ///< normal slots per non-loopback address (0: no limit)
+    std::size_t reserve_clients = 8;                  ///< reserve lane connections (one alert line each)
     std::size_t max_line = 4096;                      ///< longer client lines get an error line and are skipped
+    std::chrono::milliseconds line_timeout{5000};     ///< a client line not finished this long after its first byte
+    std::chrono::milliseconds reserve_timeout{2000};  ///< a reserve lane connection's whole life
+    /// Accept alerts from non-loopback peers (only possible on a non-loopback bind). Off: they are refused
+    /// with an error naming the status port's estop, which anyone who reaches the cell may send.
+    bool remote_alerts = false;
     std::size_t max_queued_events = 256;              ///< events (and replies) waiting per client; more are dropped
     std::chrono::milliseconds write_timeout{2000};    ///< a write not done this long closes the client
     int send_buffer_bytes = 65536;                    ///< SO_SNDBUF per client: bounds kernel memory too; 0 = default
@@ -36,14 +43,18 @@ class TwinServer {
 
   /// Builds a telemetry message's body (everything but "type" and "seq").
   using TelemetrySource = std::function<nlohmann::json()>;
-  /// Handles an alert from client `peer` with `reason`; returns the reply object's extra fields.
+  /// Handles an alert from client `peer` with `reason` (already made safe); returns the reply object's extra fields.
   using AlertHandler = std::function<nlohmann::json(const std::string& peer, const std::string& reason)>;
 
   /// Counters since start.
   struct Counters {
     std::size_t clients = 0;               ///< connected now
     std::uint64_t accepted = 0;            ///< connections accepted
-    std::uint64_t rejected = 0;            ///< connections refused (max_clients)
+    std::uint64_t rejected = 0;            ///< connections given the reserve lane (max_clients) and not served
+    std::uint64_t reserve_served = 0;      ///< alerts served on the reserve lane
+    std::uint64_t line_timeouts = 0;       ///< clients closed by the line deadline
+    std::uint64_t alerts_refused = 0;      ///< alerts refused (remote peer, remote_alerts off)
+    std::uint64_t accept_backoffs = 0;     ///< accept paused for want of descriptors
     std::uint64_t closed_slow = 0;         ///< clients closed by the write deadline
     std::uint64_t telemetry_built = 0;     ///< telemetry messages built (seq of the newest)
     std::uint64_t telemetry_sent = 0;      ///< telemetry messages written, summed over clients

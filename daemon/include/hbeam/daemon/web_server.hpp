@@ -34,7 +34,14 @@ class WebServer {
     std::size_t max_message = 4096;       ///< largest client WebSocket message and HTTP request body, bytes
     std::size_t max_header = 8192;        ///< largest HTTP request header, bytes
     std::size_t max_clients = 64;         ///< WebSocket clients at once; more get 503
-    std::size_t max_connections = 128;    ///< HTTP connections at once (WebSocket ones included); more are closed
+    std::size_t max_connections = 128;    ///< HTTP connections at once (WebSocket ones included); more: reserve lane
+    std::size_t max_connections_per_peer = 32;  ///< connections per non-loopback address (0: no limit)
+    std::size_t reserve_connections = 8;  ///< reserve lane connections: one request each, only /healthz served
+    std::chrono::milliseconds reserve_timeout{2000};  ///< a reserve lane connection's whole life
+    /// Host names (besides the bound address, and localhost on a loopback bind) a request may name in its
+    /// Host header: "name" (on the bound port) or "name:port". Other hosts get 421 (DNS rebinding),
+    /// except on /healthz.
+    std::vector<std::string> allowed_hosts;
     std::size_t max_queued_events = 256;  ///< events waiting per WebSocket client; more drop the oldest
     std::chrono::milliseconds read_timeout{10000};   ///< reading one HTTP request, and the WebSocket handshake
     std::chrono::milliseconds write_timeout{2000};   ///< one write; a client not reading this long is closed
@@ -64,7 +71,10 @@ class WebServer {
     std::uint64_t http_errors = 0;        ///< of which answered 4xx/5xx
     std::uint64_t ws_accepted = 0;        ///< WebSocket handshakes accepted
     std::uint64_t ws_refused = 0;         ///< WebSocket upgrades refused (origin, max_clients)
-    std::uint64_t connections_refused = 0;  ///< connections closed at once (max_connections)
+    std::uint64_t connections_refused = 0;  ///< reserve lane connections (max_connections) not served /healthz
+    std::uint64_t reserve_served = 0;     ///< /healthz answered on the reserve lane
+    std::uint64_t wrong_host = 0;         ///< requests refused for their Host header (421)
+    std::uint64_t accept_backoffs = 0;    ///< accept paused for want of descriptors
     std::uint64_t published = 0;          ///< messages given to publish() (or built as telemetry)
     std::uint64_t sent = 0;               ///< messages written, summed over clients
     std::uint64_t telemetry_dropped = 0;  ///< telemetry replaced before it was written, summed over clients
@@ -109,6 +119,13 @@ class WebServer {
 /// The top-level "type" string of a JSON object text, found without parsing the whole text; nullopt when
 /// the text is not an object or has no top-level string "type".
 [[nodiscard]] std::optional<std::string_view> top_level_type(std::string_view json_text) noexcept;
+
+/// True when a request naming `host` (its Host header, "name[:port]") is meant for a server bound to
+/// `bound` (address and real port): the bound address, any IP literal on a wildcard bind, localhost
+/// and loopback literals on a loopback or wildcard bind, or one of `names` ("name" on the bound port, or
+/// "name:port"). Names compare case-insensitively, a trailing dot ignored; no port means port 80.
+[[nodiscard]] bool host_allowed(std::string_view host, const boost::asio::ip::tcp::endpoint& bound,
+                                const std::vector<std::string>& names);
 
 /// Content-Type for a file name's extension ("application/octet-stream" when unknown).
 [[nodiscard]] std::string_view content_type_for(std::string_view filename) noexcept;
