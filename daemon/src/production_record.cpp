@@ -1,8 +1,15 @@
 #include "hbeam/daemon/production_record.hpp"
 
+#include <fcntl.h>
 #include <sqlite3.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cmath>
+#include <cstring>
 #include <utility>
 
 namespace hbeam::daemon {
@@ -109,6 +116,76 @@ CREATE TABLE IF NOT EXISTS events (
 );
 )sql";
 
+/// Schema 0 -> 1: the truthful job figures, progress checkpoints and the persisted stop. A job left
+/// running by an older hbeamd starts its tallies at zero; finished ones keep NULL (unknown).
+constexpr const char* kMigrateTo1 = R"sql(
+ALTER TABLE jobs ADD COLUMN active_steps INTEGER;
+ALTER TABLE jobs ADD COLUMN downtime_s REAL;
+ALTER TABLE jobs ADD COLUMN downtime_steps INTEGER;
+ALTER TABLE jobs ADD COLUMN elapsed_s REAL;
+ALTER TABLE jobs ADD COLUMN elapsed_steps INTEGER;
+ALTER TABLE jobs ADD COLUMN restarts INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE jobs ADD COLUMN last_step INTEGER;
+ALTER TABLE jobs ADD COLUMN last_progress_at REAL;
+ALTER TABLE jobs ADD COLUMN run_started_at REAL;
+ALTER TABLE jobs ADD COLUMN run_start_step INTEGER;
+ALTER TABLE jobs ADD COLUMN run_time_scale REAL;
+ALTER TABLE jobs ADD COLUMN paused INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE jobs ADD COLUMN paused_at REAL;
+ALTER TABLE jobs ADD COLUMN stop_reason TEXT;
+UPDATE jobs SET active_steps=0, downtime_s=0, elapsed_s=0, run_started_at=created_at, run_start_step=0
+  WHERE status='running';
+PRAGMA user_version=1;
+)sql";
+
+bool is_memory(const std::string& path) { return path.empty() || path == ":memory:"; }
+
+/// Creates path 0600 if it is not there, never through a symlink (the -wal and -shm SQLite creates
+/// later take the main file's mode). Throws RecordError.
+void create_private(const std::string& path) {
+  struct stat st {};
+  if (::lstat(path.c_str(), &st) == 0) {
+    if (S_ISLNK(st.st_mode)) throw RecordError("db: '" + path + "' is a symbolic link; refusing to follow it");
+    return;
+  }
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
+  if (fd >= 0) {
+    ::close(fd);
+    return;
+  }
+  if (errno == EEXIST) return;  // created meanwhile: sqlite3_open_v2 refuses it if it is a symlink
+  throw RecordError("db: cannot create '" + path + "': " + std::strerror(errno));
+}
+
+/// Narrows an existing regular file to owner-only access (a record made before this rule, or by hand).
+void make_private(const std::string& path) {
+  struct stat st {};
+  if (::lstat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode) || (st.st_mode & 077) == 0) return;
+  (void)::chmod(path.c_str(), st.st_mode & 0700);
+}
+
+/// What `PRAGMA quick_check` found wrong; empty when the record is sound.
+std::string quick_check(sqlite3* db) {
+  std::string found;
+  auto add = [&](const std::string& what) {
+    if (found.size() > 400) return;
+    if (!found.empty()) found += "; ";
+    for (char c : what) found += (c == '\n' || c == '\r') ? ' ' : c;  // one log line
+  };
+  Statement s(db, "PRAGMA quick_check");
+  if (!s.ok()) return sqlite3_errmsg(db);
+  int rc = SQLITE_OK;
+  while ((rc = s.step()) == SQLITE_ROW) {
+    const std::string row = s.text(0);
+    if (row != "ok") add(row);
+  }
+  if (rc != SQLITE_DONE) add(sqlite3_errmsg(db));
+  return found;
+}
+
+/// Cell seconds in steps of dt, rounded.
+int to_steps(double cell_s, double dt) { return static_cast<int>(std::llround(std::max(0.0, cell_s) / dt)); }
+
 }  // namespace
 
 const std::error_category& sqlite_category() noexcept {
@@ -151,18 +228,24 @@ nlohmann::json JobRow::to_json() const {
                       {"plates_done", done},
                       {"plates", plates_json}};
   j["seed"] = seed ? nlohmann::json(*seed) : nlohmann::json(nullptr);
+  auto or_null = [](const auto& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); };
+  j["active_steps"] = or_null(active_steps);
+  j["downtime_steps"] = or_null(downtime_steps);
+  j["downtime_s"] = or_null(downtime_s);
+  j["elapsed_steps"] = or_null(elapsed_steps);
+  j["restarts"] = restarts;
+  j["last_step"] = last_step;
+  j["paused"] = paused;
+  j["stop_reason"] = stop_reason;
   return j;
 }
 
+nlohmann::json FaultRow::to_json() const {
+  return {{"id", id}, {"job", job}, {"at", at}, {"code", code}, {"message", message}};
+}
+
 ProductionRecord::ProductionRecord(const std::string& path, bool full_sync) {
-  if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
-                      nullptr) != SQLITE_OK) {
-    const std::string msg = db_ ? sqlite3_errmsg(db_) : "out of memory";
-    sqlite3_close(db_);
-    db_ = nullptr;
-    throw RecordError("db: cannot open '" + path + "': " + msg);
-  }
-  sqlite3_busy_timeout(db_, 2000);
+  open_checked(path);
   const std::string setup = std::string("PRAGMA journal_mode=WAL; PRAGMA foreign_keys=ON; PRAGMA synchronous=") +
                             (full_sync ? "FULL;" : "NORMAL;") + kSchema;
   char* err = nullptr;
@@ -173,6 +256,70 @@ ProductionRecord::ProductionRecord(const std::string& path, bool full_sync) {
     db_ = nullptr;
     throw RecordError("db: cannot set up '" + path + "': " + msg);
   }
+  migrate(path);
+  if (!is_memory(path)) {
+    // A record from before the 0600 rule, and WAL files SQLite made from its mode.
+    for (const char* suffix : {"", "-wal", "-shm"}) make_private(path + suffix);
+  }
+}
+
+void ProductionRecord::open_checked(const std::string& path) {
+  if (!is_memory(path)) create_private(path);
+  if (sqlite3_open_v2(path.c_str(), &db_,
+                      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX | SQLITE_OPEN_NOFOLLOW,
+                      nullptr) != SQLITE_OK) {
+    const std::string msg = db_ ? sqlite3_errmsg(db_) : "out of memory";
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw RecordError("db: cannot open '" + path + "': " + msg);
+  }
+  // Until the check passes nothing may be written, not even the checkpoint of closing.
+  sqlite3_db_config(db_, SQLITE_DBCONFIG_NO_CKPT_ON_CLOSE, 1, nullptr);
+  sqlite3_busy_timeout(db_, 2000);
+  const std::string damage = quick_check(db_);
+  if (!damage.empty()) {
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw RecordError("db: '" + path + "' is damaged, PRAGMA quick_check says: " + damage +
+                      " (left untouched: restore it from a backup or move it aside)");
+  }
+  int version = 0;
+  {
+    Statement s(db_, "PRAGMA user_version");
+    if (s.step() == SQLITE_ROW) version = static_cast<int>(s.i64(0));
+  }
+  if (version > kRecordSchemaVersion) {
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw RecordError("db: '" + path + "' has schema version " + std::to_string(version) +
+                      ", newer than this hbeamd's " + std::to_string(kRecordSchemaVersion) + " (left untouched)");
+  }
+  sqlite3_db_config(db_, SQLITE_DBCONFIG_NO_CKPT_ON_CLOSE, 0, nullptr);
+}
+
+void ProductionRecord::migrate(const std::string& path) {
+  auto fail = [&](const std::string& what) {
+    (void)exec("ROLLBACK");
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw RecordError("db: '" + path + "': cannot migrate the schema: " + what);
+  };
+  // The version is read inside the write transaction: two daemons opening one record migrate once.
+  if (exec("BEGIN IMMEDIATE")) fail(sqlite3_errmsg(db_));
+  int version = 0;
+  {
+    Statement s(db_, "PRAGMA user_version");
+    if (s.step() == SQLITE_ROW) version = static_cast<int>(s.i64(0));
+  }
+  if (version < 1) {
+    char* err = nullptr;
+    if (sqlite3_exec(db_, kMigrateTo1, nullptr, nullptr, &err) != SQLITE_OK) {
+      const std::string msg = err ? err : "unknown error";
+      sqlite3_free(err);
+      fail("version 0 to 1: " + msg);
+    }
+  }
+  if (exec("COMMIT")) fail(sqlite3_errmsg(db_));
 }
 
 ProductionRecord::~ProductionRecord() {
@@ -199,14 +346,15 @@ std::error_code ProductionRecord::create_job(const sim::Job& job, std::optional<
   };
   {
     Statement s(db_,
-                "INSERT INTO jobs (status, created_at, seed, lb_steps, predicted_steps, controller) "
-                "VALUES ('running', ?, ?, ?, ?, ?)");
+                "INSERT INTO jobs (status, created_at, seed, lb_steps, predicted_steps, controller, active_steps, "
+                "downtime_s, elapsed_s, restarts, last_step, last_progress_at, run_started_at, run_start_step, "
+                "run_time_scale, paused) VALUES ('running', ?1, ?2, ?3, ?4, ?5, 0, 0, 0, 0, 0, ?1, ?1, 0, ?6, 0)");
     s.bind(1, unix_now());
     if (seed)
       s.bind(2, static_cast<std::int64_t>(*seed));
     else
       s.bind_null(2);
-    s.bind(3, std::int64_t{lb_steps}).bind(4, std::int64_t{predicted_steps}).bind(5, controller);
+    s.bind(3, std::int64_t{lb_steps}).bind(4, std::int64_t{predicted_steps}).bind(5, controller).bind(6, time_scale_);
     if (auto ec = done_or_error(s)) return fail(ec);
   }
   id = sqlite3_last_insert_rowid(db_);
@@ -256,10 +404,190 @@ std::error_code ProductionRecord::revert_plate(std::int64_t job, int index) {
   return done_or_error(s);
 }
 
-std::error_code ProductionRecord::finish_job(std::int64_t job, const std::string& status, int makespan_steps) {
-  Statement s(db_, "UPDATE jobs SET status=?, finished_at=?, makespan_steps=? WHERE id=?");
-  s.bind(1, status).bind(2, unix_now()).bind(3, std::int64_t{makespan_steps}).bind(4, job);
+std::error_code ProductionRecord::set_predicted_steps(std::int64_t job, int predicted_steps) {
+  Statement s(db_, "UPDATE jobs SET predicted_steps=? WHERE id=?");
+  s.bind(1, std::int64_t{predicted_steps}).bind(2, job);
   return done_or_error(s);
+}
+
+namespace {
+
+/// The accounting columns of a running job, NULLs (a job an older hbeamd left running) filled in.
+struct RunFigures {
+  double run_started_at = 0.0;
+  int run_start_step = 0;
+  double run_time_scale = 1.0;
+  int last_step = 0;
+  double last_progress_at = 0.0;
+  bool paused = false;
+  double paused_at = 0.0;
+  int active_steps = 0;
+  double downtime_s = 0.0;
+  double elapsed_s = 0.0;
+};
+
+std::optional<RunFigures> running_figures(sqlite3* db, std::int64_t job, double time_scale) {
+  Statement s(db,
+              "SELECT COALESCE(run_started_at, created_at), COALESCE(run_start_step, 0), run_time_scale, "
+              "last_step, last_progress_at, paused, paused_at, COALESCE(active_steps, 0), "
+              "COALESCE(downtime_s, 0), COALESCE(elapsed_s, 0) FROM jobs WHERE id=? AND status='running'");
+  s.bind(1, job);
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  RunFigures f;
+  f.run_started_at = s.f64(0);
+  f.run_start_step = static_cast<int>(s.i64(1));
+  f.run_time_scale = s.null(2) ? time_scale : s.f64(2);
+  f.last_step = s.null(3) ? f.run_start_step : static_cast<int>(s.i64(3));
+  f.last_progress_at = s.null(4) ? f.run_started_at : s.f64(4);
+  f.paused = s.i64(5) != 0;
+  f.paused_at = s.null(6) ? f.run_started_at : std::max(f.run_started_at, s.f64(6));
+  f.active_steps = static_cast<int>(s.i64(7));
+  f.downtime_s = s.f64(8);
+  f.elapsed_s = s.f64(9);
+  return f;
+}
+
+}  // namespace
+
+void ProductionRecord::set_cell_clock(double dt, double time_scale) noexcept {
+  if (dt > 0.0) dt_ = dt;
+  if (time_scale > 0.0) time_scale_ = time_scale;
+}
+
+std::error_code ProductionRecord::record_job_progress(std::int64_t job, int step) {
+  Statement s(db_, "UPDATE jobs SET last_step=?, last_progress_at=? WHERE id=? AND status='running'");
+  s.bind(1, std::int64_t{step}).bind(2, unix_now()).bind(3, job);
+  if (auto ec = done_or_error(s)) return ec;
+  return sqlite3_changes(db_) == 1 ? std::error_code{} : std::make_error_code(std::errc::invalid_argument);
+}
+
+std::error_code ProductionRecord::note_restart(std::int64_t job, int resume_step) {
+  if (auto ec = exec("BEGIN IMMEDIATE")) return ec;
+  auto fail = [&](std::error_code ec) {
+    (void)exec("ROLLBACK");
+    return ec;
+  };
+  const auto f = running_figures(db_, job, time_scale_);
+  if (!f) return fail(std::make_error_code(std::errc::invalid_argument));
+  const double now = unix_now();
+  // How far the previous run got: its last checkpoint or its last plate done, whichever is later.
+  int reached = f->last_step;
+  double reached_at = f->last_progress_at;
+  {
+    Statement s(db_,
+                "SELECT done_step, done_at FROM plates WHERE job_id=? AND status='done' AND done_at >= ? "
+                "ORDER BY done_at DESC LIMIT 1");
+    s.bind(1, job).bind(2, f->run_started_at);
+    if (s.step() == SQLITE_ROW && s.f64(1) > reached_at) {
+      reached = static_cast<int>(s.i64(0));
+      reached_at = s.f64(1);
+    }
+  }
+  if (reached_at < f->run_started_at) {
+    reached = f->run_start_step;
+    reached_at = f->run_started_at;
+  }
+  // Downtime from the stop (if it was stopped) or from the last sign of progress, until now.
+  const double down_from = f->paused ? std::min(f->paused_at, reached_at) : reached_at;
+  const double down_s = std::max(0.0, now - down_from) * time_scale_;
+  Statement s(db_,
+              "UPDATE jobs SET active_steps=?, downtime_s=?, elapsed_s=?, restarts=restarts+1, run_started_at=?, "
+              "run_start_step=?, run_time_scale=?, last_step=?, last_progress_at=?, paused=1, paused_at=?, "
+              "stop_reason=CASE WHEN paused=1 AND stop_reason IS NOT NULL THEN stop_reason ELSE 'restart' END "
+              "WHERE id=?");
+  s.bind(1, std::int64_t{f->active_steps + std::max(0, reached - f->run_start_step)})
+      .bind(2, f->downtime_s + down_s)
+      .bind(3, f->elapsed_s + std::max(0.0, down_from - f->run_started_at) * f->run_time_scale + down_s)
+      .bind(4, now)
+      .bind(5, std::int64_t{resume_step})
+      .bind(6, time_scale_)
+      .bind(7, std::int64_t{resume_step})
+      .bind(8, now)
+      .bind(9, now)
+      .bind(10, job);
+  if (auto ec = done_or_error(s)) return fail(ec);
+  return exec("COMMIT");
+}
+
+std::error_code ProductionRecord::pause_job(std::int64_t job, const std::string& reason, double now) {
+  Statement s(db_, "UPDATE jobs SET paused=1, paused_at=?, stop_reason=? WHERE id=? AND status='running' AND paused=0");
+  s.bind(1, now).bind(2, reason).bind(3, job);
+  return done_or_error(s);
+}
+
+std::error_code ProductionRecord::set_job_paused(std::int64_t job, bool paused, const std::string& reason) {
+  if (auto ec = exec("BEGIN IMMEDIATE")) return ec;
+  auto fail = [&](std::error_code ec) {
+    (void)exec("ROLLBACK");
+    return ec;
+  };
+  const auto f = running_figures(db_, job, time_scale_);
+  if (!f) return fail(std::make_error_code(std::errc::invalid_argument));
+  const double now = unix_now();
+  if (paused) {
+    if (auto ec = pause_job(job, reason, now)) return fail(ec);
+  } else if (f->paused) {
+    Statement s(db_, "UPDATE jobs SET downtime_s=?, paused=0, paused_at=NULL, stop_reason=NULL WHERE id=?");
+    s.bind(1, f->downtime_s + std::max(0.0, now - f->paused_at) * time_scale_).bind(2, job);
+    if (auto ec = done_or_error(s)) return fail(ec);
+  }
+  return exec("COMMIT");
+}
+
+std::error_code ProductionRecord::record_stop(std::int64_t job, const std::string& code, const std::string& message,
+                                              std::int64_t& id) {
+  if (auto ec = exec("BEGIN IMMEDIATE")) return ec;
+  std::error_code ec = insert_fault(job, code, message, id);
+  if (!ec && job > 0) ec = pause_job(job, code, unix_now());
+  if (ec) {
+    (void)exec("ROLLBACK");
+    return ec;
+  }
+  return exec("COMMIT");
+}
+
+std::optional<FaultRow> ProductionRecord::latched_stop() {
+  Statement s(db_, "SELECT id, job_id, at, code, message FROM faults WHERE cleared_at IS NULL ORDER BY id LIMIT 1");
+  if (s.step() != SQLITE_ROW) return std::nullopt;
+  FaultRow r;
+  r.id = s.i64(0);
+  r.job = s.null(1) ? 0 : s.i64(1);
+  r.at = s.f64(2);
+  r.code = s.text(3);
+  r.message = s.text(4);
+  return r;
+}
+
+std::error_code ProductionRecord::finish_job(std::int64_t job, const std::string& status, int step) {
+  if (auto ec = exec("BEGIN IMMEDIATE")) return ec;
+  auto fail = [&](std::error_code ec) {
+    (void)exec("ROLLBACK");
+    return ec;
+  };
+  const auto f = running_figures(db_, job, time_scale_);
+  if (!f) return fail(std::make_error_code(std::errc::invalid_argument));
+  const double now = unix_now();
+  const int active = f->active_steps + std::max(0, step - f->run_start_step);
+  const double downtime_s = f->downtime_s + (f->paused ? std::max(0.0, now - f->paused_at) * time_scale_ : 0.0);
+  const int downtime_steps = to_steps(downtime_s, dt_);
+  const double elapsed_s = f->elapsed_s + std::max(0.0, now - f->run_started_at) * time_scale_;
+  Statement s(db_,
+              "UPDATE jobs SET status=?, finished_at=?, makespan_steps=?, active_steps=?, downtime_s=?, "
+              "downtime_steps=?, elapsed_s=?, elapsed_steps=?, last_step=?, last_progress_at=?, paused=0, "
+              "paused_at=NULL WHERE id=?");
+  s.bind(1, status)
+      .bind(2, now)
+      .bind(3, std::int64_t{active + downtime_steps})
+      .bind(4, std::int64_t{active})
+      .bind(5, downtime_s)
+      .bind(6, std::int64_t{downtime_steps})
+      .bind(7, elapsed_s)
+      .bind(8, std::int64_t{to_steps(elapsed_s, dt_)})
+      .bind(9, std::int64_t{step})
+      .bind(10, now)
+      .bind(11, job);
+  if (auto ec = done_or_error(s)) return fail(ec);
+  return exec("COMMIT");
 }
 
 std::error_code ProductionRecord::add_event(std::int64_t job, const std::string& kind, int plate,
@@ -280,6 +608,11 @@ std::error_code ProductionRecord::add_event(std::int64_t job, const std::string&
 
 std::error_code ProductionRecord::add_fault(std::int64_t job, const std::string& code, const std::string& message,
                                             std::int64_t& id) {
+  return insert_fault(job, code, message, id);
+}
+
+std::error_code ProductionRecord::insert_fault(std::int64_t job, const std::string& code, const std::string& message,
+                                               std::int64_t& id) {
   Statement s(db_, "INSERT INTO faults (job_id, at, code, message) VALUES (?, ?, ?, ?)");
   if (job > 0)
     s.bind(1, job);
@@ -297,33 +630,72 @@ std::error_code ProductionRecord::clear_faults() {
   return done_or_error(s);
 }
 
-std::vector<PlateRow> ProductionRecord::plates_of(std::int64_t job) {
-  std::vector<PlateRow> rows;
-  Statement s(db_,
-              "SELECT idx, side, y, status, started_at, done_at, started_step, done_step, gripper, welder "
-              "FROM plates WHERE job_id=? ORDER BY idx");
-  s.bind(1, job);
-  while (s.step() == SQLITE_ROW) {
-    PlateRow r;
-    r.index = static_cast<int>(s.i64(0));
-    r.plate.side = static_cast<int>(s.i64(1));
-    r.plate.y = s.f64(2);
-    r.status = s.text(3);
-    r.started_at = s.f64(4);
-    r.done_at = s.f64(5);
-    r.started_step = s.null(6) ? -1 : static_cast<int>(s.i64(6));
-    r.done_step = s.null(7) ? -1 : static_cast<int>(s.i64(7));
-    r.gripper = s.text(8);
-    r.welder = s.text(9);
-    rows.push_back(std::move(r));
-  }
-  return rows;
+namespace {
+
+int int_of(sqlite3_stmt* st, int c) { return static_cast<int>(sqlite3_column_int64(st, c)); }
+bool is_null(sqlite3_stmt* st, int c) { return sqlite3_column_type(st, c) == SQLITE_NULL; }
+std::string text_of(sqlite3_stmt* st, int c) {
+  const unsigned char* t = sqlite3_column_text(st, c);
+  return t ? std::string(reinterpret_cast<const char*>(t)) : std::string();
 }
 
-namespace {
-constexpr const char* kJobColumns =
-    "SELECT id, status, created_at, finished_at, seed, lb_steps, predicted_steps, makespan_steps, controller "
-    "FROM jobs ";
+}  // namespace
+
+PlateRow plate_row_from(sqlite3_stmt* st) {
+  PlateRow r;
+  for (int c = 0; c < sqlite3_column_count(st); ++c) {
+    const std::string_view n = sqlite3_column_name(st, c);
+    if (n == "idx") r.index = int_of(st, c);
+    else if (n == "side") r.plate.side = int_of(st, c);
+    else if (n == "y") r.plate.y = sqlite3_column_double(st, c);
+    else if (n == "status") r.status = text_of(st, c);
+    else if (n == "started_at") r.started_at = sqlite3_column_double(st, c);
+    else if (n == "done_at") r.done_at = sqlite3_column_double(st, c);
+    else if (n == "started_step") r.started_step = is_null(st, c) ? -1 : int_of(st, c);
+    else if (n == "done_step") r.done_step = is_null(st, c) ? -1 : int_of(st, c);
+    else if (n == "gripper") r.gripper = text_of(st, c);
+    else if (n == "welder") r.welder = text_of(st, c);
+  }
+  return r;
+}
+
+JobRow job_row_from(sqlite3_stmt* st, double dt) {
+  JobRow r;
+  for (int c = 0; c < sqlite3_column_count(st); ++c) {
+    const std::string_view n = sqlite3_column_name(st, c);
+    const bool null = is_null(st, c);
+    if (n == "id") r.id = sqlite3_column_int64(st, c);
+    else if (n == "status") r.status = text_of(st, c);
+    else if (n == "created_at") r.created_at = sqlite3_column_double(st, c);
+    else if (n == "finished_at") r.finished_at = sqlite3_column_double(st, c);
+    else if (n == "seed") { if (!null) r.seed = static_cast<std::uint64_t>(sqlite3_column_int64(st, c)); }
+    else if (n == "lb_steps") r.lb_steps = int_of(st, c);
+    else if (n == "predicted_steps") r.predicted_steps = int_of(st, c);
+    else if (n == "makespan_steps") r.makespan_steps = int_of(st, c);
+    else if (n == "controller") r.controller = text_of(st, c);
+    else if (n == "active_steps") { if (!null) r.active_steps = int_of(st, c); }
+    else if (n == "downtime_s") { if (!null) r.downtime_s = sqlite3_column_double(st, c); }
+    else if (n == "downtime_steps") { if (!null) r.downtime_steps = int_of(st, c); }
+    else if (n == "elapsed_steps") { if (!null) r.elapsed_steps = int_of(st, c); }
+    else if (n == "restarts") r.restarts = int_of(st, c);
+    else if (n == "last_step") r.last_step = int_of(st, c);
+    else if (n == "paused") r.paused = int_of(st, c) != 0;
+    else if (n == "stop_reason") r.stop_reason = text_of(st, c);
+  }
+  // Unfinished: downtime_steps is stored at the end; until then it is the tally so far.
+  if (!r.downtime_steps && r.downtime_s && dt > 0.0) r.downtime_steps = to_steps(*r.downtime_s, dt);
+  return r;
+}
+
+std::vector<PlateRow> ProductionRecord::plates_of(std::int64_t job) {
+  std::vector<PlateRow> rows;
+  sqlite3_stmt* st = nullptr;
+  if (sqlite3_prepare_v2(db_, "SELECT * FROM plates WHERE job_id=? ORDER BY idx", -1, &st, nullptr) == SQLITE_OK &&
+      sqlite3_bind_int64(st, 1, job) == SQLITE_OK) {
+    while (sqlite3_step(st) == SQLITE_ROW) rows.push_back(plate_row_from(st));
+  }
+  sqlite3_finalize(st);
+  return rows;
 }
 
 std::optional<JobRow> ProductionRecord::unfinished_job() {
@@ -337,22 +709,13 @@ std::optional<JobRow> ProductionRecord::unfinished_job() {
 }
 
 std::optional<JobRow> ProductionRecord::job(std::int64_t id) {
-  JobRow r;
-  {
-    Statement s(db_, (std::string(kJobColumns) + "WHERE id=?").c_str());
-    s.bind(1, id);
-    if (s.step() != SQLITE_ROW) return std::nullopt;
-    r.id = s.i64(0);
-    r.status = s.text(1);
-    r.created_at = s.f64(2);
-    r.finished_at = s.f64(3);
-    if (!s.null(4)) r.seed = static_cast<std::uint64_t>(s.i64(4));
-    r.lb_steps = static_cast<int>(s.i64(5));
-    r.predicted_steps = static_cast<int>(s.i64(6));
-    r.makespan_steps = static_cast<int>(s.i64(7));
-    r.controller = s.text(8);
-  }
-  r.plates = plates_of(id);
+  std::optional<JobRow> r;
+  sqlite3_stmt* st = nullptr;
+  if (sqlite3_prepare_v2(db_, "SELECT * FROM jobs WHERE id=?", -1, &st, nullptr) == SQLITE_OK &&
+      sqlite3_bind_int64(st, 1, id) == SQLITE_OK && sqlite3_step(st) == SQLITE_ROW)
+    r = job_row_from(st, dt_);
+  sqlite3_finalize(st);
+  if (r) r->plates = plates_of(id);
   return r;
 }
 
