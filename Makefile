@@ -70,5 +70,13 @@ plots: deps
 report: build
 	$(BUILD)/bin/hbeam-report
 
+# The same comparison on the live cell (docs/results_live.md, its section in docs/results.md): each
+# scheduler runs 5 seeded jobs per plate count 6-10 through its own `hbeamd --emulate --controller C`
+# at time scale 20, beside the simulator on the same jobs. LIVE_FLAGS adds hbeam-report flags.
+.PHONY: report-live
+LIVE_FLAGS ?=
+report-live: build
+	$(BUILD)/bin/hbeam-report --live $(LIVE_FLAGS)
+
 clean:
 	rm -rf $(BUILD)

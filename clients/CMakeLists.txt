@@ -40,5 +40,7 @@ target_link_libraries(hbeam-twin PRIVATE hbeam::station nlohmann_json::nlohmann_
 add_library(hbeam_report_data STATIC report_data.cpp)
 target_include_directories(hbeam_report_data PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(hbeam_report_data PRIVATE nlohmann_json::nlohmann_json hbeam::options)
-add_executable(hbeam-report hbeam_report_main.cpp)
-target_link_libraries(hbeam-report PRIVATE hbeam_report_data hbeam::policy hbeam::sim hbeam::options)
+# --live (report_live.cpp, live_cell.cpp) drives hbeamd child processes over the status port.
+add_executable(hbeam-report hbeam_report_main.cpp report_live.cpp live_cell.cpp)
+target_link_libraries(hbeam-report PRIVATE hbeam_report_data hbeam::policy hbeam::sim nlohmann_json::nlohmann_json
+                                           hbeam::options)

@@ -23,6 +23,7 @@
 #include "hbeam/sim/evaluation.hpp"
 #include "policy_choice.hpp"
 #include "report_data.hpp"
+#include "report_live.hpp"
 
 namespace {
 
@@ -44,7 +45,24 @@ constexpr const char* kUsage =
     "  --threads T        worker threads (default 2); results do not depend on it\n"
     "  --out-dir DIR      writes DIR/results.md and DIR/results/*.png, *.dat, report.gp (default docs)\n"
     "  --cell FILE        cell parameters (JSON; defaults are workcell.md's)\n"
-    "A model's training logs are read from beside it: PATH.csv, PATH.groups.csv and PATH.json.\n";
+    "A model's training logs are read from beside it: PATH.csv, PATH.groups.csv and PATH.json.\n"
+    "When DIR/results_live.md exists, its section is copied into DIR/results.md.\n"
+    "\n"
+    "       hbeam-report --live [--controllers LIST] [--model NAME=PATH]... [--plates A-B]\n"
+    "                    [--jobs-per-group N] [--seed S] [--time-scale K] [--hbeamd PATH]\n"
+    "                    [--work-dir DIR] [--out-dir DIR] [--cell FILE]\n"
+    "  --live             the same comparison on the live cell: each scheduler runs the seeded jobs\n"
+    "                     through its own `hbeamd --emulate --controller C` (ephemeral ports on\n"
+    "                     127.0.0.1), figures read from its record, beside the simulator's on the same\n"
+    "                     jobs; writes DIR/results_live.md, DIR/results/live_jobs.csv and the section\n"
+    "                     in DIR/results.md\n"
+    "  --controllers LIST comma-separated: fixed, lowest-first, planner, NAME (models/NAME.hbm),\n"
+    "                     NAME=PATH or a model file. Default: the three rules and the learners\n"
+    "  --jobs-per-group N jobs per plate count (default 5)\n"
+    "  --time-scale K     hbeamd --time-scale (default 20)\n"
+    "  --hbeamd PATH      the daemon (default: hbeamd beside this program)\n"
+    "  --work-dir DIR     keeps every daemon's record and log in DIR/<scheduler>/run<k>/ (default: a\n"
+    "                     temp dir, removed unless a job failed)\n";
 
 /// The default learners, in the paper's order.
 // rmappo_ppo: rMAPPO trained by PPO alone, the learners' common ground with MADDPG and MASAC.
@@ -72,6 +90,14 @@ struct Options {
   unsigned threads = 2;
   fs::path out_dir = "docs";
   std::optional<std::string> cell_file;
+  // --live only
+  bool live = false;
+  std::vector<std::string> controllers;
+  std::optional<std::size_t> jobs_per_group;
+  std::optional<double> time_scale;
+  std::optional<fs::path> hbeamd;
+  std::optional<fs::path> work_dir;
+  bool jobs_given = false;
 };
 
 /// A scheduler of the comparison with its results.
@@ -135,6 +161,27 @@ Options parse(int argc, char** argv) {
       o.max_plates = range.max;
     } else if (a == "--jobs") {
       o.jobs = hbeam::cli::parse_whole(value(), "--jobs", 1, 1'000'000);
+      o.jobs_given = true;
+    } else if (a == "--live") {
+      o.live = true;
+    } else if (a == "--controllers") {
+      std::stringstream list(value());
+      for (std::string entry; std::getline(list, entry, ',');) {
+        if (entry.empty()) fail("--controllers: an empty entry in '" + args[i] + "'");
+        o.controllers.push_back(entry);
+      }
+      if (o.controllers.empty()) fail("--controllers needs at least one scheduler");
+    } else if (a == "--jobs-per-group") {
+      o.jobs_per_group = hbeam::cli::parse_whole(value(), "--jobs-per-group", 1, 10'000);
+    } else if (a == "--time-scale") {
+      const double k = hbeam::cli::parse_number(value(), "--time-scale");
+      if (!(k > 0.0) || k > 1000.0) fail("--time-scale takes a number in (0, 1000] (got '" + args[i] + "')");
+      o.time_scale = k;
+    } else if (a == "--hbeamd") {
+      o.hbeamd = value();
+    } else if (a == "--work-dir") {
+      o.work_dir = value();
+      if (o.work_dir->empty()) fail("--work-dir needs a directory (got '')");
     } else if (a == "--seed") {
       o.seed = hbeam::cli::parse_whole(value(), "--seed", 0, ~0ULL);
     } else if (a == "--threads") {
@@ -151,6 +198,9 @@ Options parse(int argc, char** argv) {
       fail("unknown argument '" + a + "'\n" + kUsage);
     }
   }
+  if (o.live && o.jobs_given) fail("--jobs is the simulated report's; --live takes --jobs-per-group");
+  if (!o.live && (!o.controllers.empty() || o.jobs_per_group || o.time_scale || o.hbeamd || o.work_dir))
+    fail("--controllers, --jobs-per-group, --time-scale, --hbeamd and --work-dir go with --live");
   if (!o.models_given) {
     for (const char* name : kDefaultModels) o.models.push_back({name, fs::path("models") / (std::string(name) + ".hbm")});
   }
@@ -992,6 +1042,13 @@ std::string report_markdown(const std::vector<Scheduler>& all, const std::vector
   return md.str();
 }
 
+// A program built beside this one (build/bin/).
+fs::path beside_this_program(const std::string& name) {
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::path(name) : self.parent_path() / name;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -1012,6 +1069,29 @@ int main(int argc, char** argv) {
   }
   if (o.max_plates > static_cast<std::size_t>(params.max_plates))
     fail("--plates goes beyond max_plates = " + std::to_string(params.max_plates));
+
+  if (o.live) {
+    hbeam::report::LiveSettings live;
+    live.controllers = o.controllers;
+    live.models = o.models;
+    live.min_plates = o.min_plates;
+    live.max_plates = o.max_plates;
+    live.jobs_per_group = o.jobs_per_group.value_or(live.jobs_per_group);
+    live.seed = o.seed;
+    live.time_scale = o.time_scale.value_or(live.time_scale);
+    live.hbeamd = o.hbeamd ? *o.hbeamd : beside_this_program("hbeamd");
+    live.work_dir = o.work_dir;
+    live.out_dir = o.out_dir;
+    live.cell_file = o.cell_file;
+    live.command = command;
+    try {
+      return hbeam::report::run_live_report(live, params);
+    } catch (const hbeam::cli::ArgError& e) {
+      fail(e.what());
+    } catch (const std::exception& e) {
+      fail(e.what(), 1);
+    }
+  }
 
   // Everything that can refuse the run does so before the long evaluation.
   std::vector<Scheduler> all;
@@ -1064,7 +1144,15 @@ int main(int argc, char** argv) {
     fail(e.what(), 1);
   }
   const fs::path md_path = o.out_dir / "results.md";
-  write_file(md_path, report_markdown(all, skipped, o, params, command, plots));
+  std::string md = report_markdown(all, skipped, o, params, command, plots);
+  // The live section is measured by --live; this run keeps the last one.
+  if (const fs::path live_md = o.out_dir / "results_live.md"; fs::exists(live_md)) {
+    std::ifstream in(live_md);
+    std::stringstream section;
+    section << in.rdbuf();
+    md = hbeam::report::splice_live_section(md, section.str());
+  }
+  write_file(md_path, md);
   std::cerr << "hbeam-report: wrote " << md_path.string() << " and " << results_dir.string() << "/*.png\n";
   return 0;
 }

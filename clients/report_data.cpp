@@ -3,10 +3,14 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdarg>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <string_view>
 
@@ -268,6 +272,206 @@ std::string display_name(const std::string& name) {
   if (name == "masac") return "MASAC";
   if (name == "rmappo_ppo") return "rMAPPO (PPO only)";
   return name;
+}
+
+// --- the live cell ----------------------------------------------------------------------------------
+
+namespace {
+
+// printf into a std::string (the numbers of the live tables).
+[[gnu::format(printf, 1, 2)]] std::string sprint(const char* format, ...) {
+  va_list args;
+  va_start(args, format);
+  char buffer[256];
+  const int n = std::vsnprintf(buffer, sizeof buffer, format, args);
+  va_end(args);
+  if (n < 0) return {};
+  if (static_cast<std::size_t>(n) < sizeof buffer) return std::string(buffer, static_cast<std::size_t>(n));
+  std::string out(static_cast<std::size_t>(n) + 1, '\0');
+  va_start(args, format);
+  std::vsnprintf(out.data(), out.size(), format, args);
+  va_end(args);
+  out.resize(static_cast<std::size_t>(n));
+  return out;
+}
+
+// A number for a table, "n/a" for NaN.
+std::string cell(double v, const char* format) { return std::isfinite(v) ? sprint(format, v) : "n/a"; }
+
+// Text in a table cell: no line breaks, pipes escaped.
+std::string table_text(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '|') {
+      out += "\\|";
+    } else {
+      out += (c == '\n' || c == '\r') ? ' ' : c;
+    }
+  }
+  return out;
+}
+
+std::string joined(const std::vector<std::string>& words) {
+  std::string out;
+  for (const auto& w : words) out += (out.empty() ? "" : ", ") + w;
+  return out.empty() ? "none" : out;
+}
+
+std::string csv_text(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, (c == '\n' || c == '\r') ? ' ' : c);
+  return out + "\"";
+}
+
+}  // namespace
+
+LiveSummary summarise_live(const std::vector<LiveJob>& jobs, int max_steps, std::size_t plates) {
+  LiveSummary s;
+  double lb = 0.0;
+  double live = 0.0;
+  double sim = 0.0;
+  double predicted = 0.0;
+  double paired = 0.0;
+  std::set<std::string> controllers;
+  for (const auto& j : jobs) {
+    if (plates != 0 && j.plates != plates) continue;
+    ++s.jobs;
+    lb += j.lb_steps;
+    live += j.done() ? j.makespan_steps : max_steps;
+    sim += j.sim_done ? j.sim_makespan_steps : max_steps;
+    if (j.done()) ++s.done;
+    if (j.sim_done) ++s.sim_done;
+    if (!j.controller.empty()) controllers.insert(j.controller);
+    if (j.record_id != 0 && !j.same_job) ++s.other_jobs;
+    if (j.done() && j.predicted_steps > 0) {
+      predicted += std::abs(static_cast<double>(j.makespan_steps) / j.predicted_steps - 1.0);
+      ++s.predicted_jobs;
+    }
+    if (j.done() && j.sim_done && j.sim_makespan_steps > 0) {
+      paired += static_cast<double>(j.makespan_steps) / j.sim_makespan_steps - 1.0;
+      ++s.paired_jobs;
+    }
+  }
+  const auto mean = [](double sum, std::size_t n) { return n == 0 ? kNaN : sum / static_cast<double>(n); };
+  s.mean_lb = mean(lb, s.jobs);
+  s.mean_makespan = mean(live, s.jobs);
+  s.sim_mean_makespan = mean(sim, s.jobs);
+  s.over_lb = s.mean_makespan / s.mean_lb;
+  s.sim_over_lb = s.sim_mean_makespan / s.mean_lb;
+  s.mean_abs_predicted_pct = 100.0 * mean(predicted, s.predicted_jobs);
+  s.live_over_sim_pct = 100.0 * mean(paired, s.paired_jobs);
+  s.controllers.assign(controllers.begin(), controllers.end());
+  return s;
+}
+
+std::string live_section(const LiveRunInfo& info, const std::vector<LiveScheduler>& all) {
+  std::ostringstream md;
+  md << "## On the live cell (hbeamd with emulated stations)\n\n"
+     << "Written by `hbeam-report --live` (`make report-live`) into `results_live.md`; `hbeam-report` copies it "
+        "into `results.md`. Change the program, not this section.\n\n"
+     << "- Command: `" << info.command << "`\n"
+     << "- Run: started " << info.started_utc << " on " << info.machine << "; it took "
+     << sprint("%.1f min", info.wall_seconds / 60.0) << ".\n"
+     << "- How: for each scheduler a fresh `hbeamd --emulate --controller C --time-scale "
+     << sprint("%g", info.time_scale)
+     << "` (five emulated stations reached over loopback TCP, ephemeral ports, its own record). Each job is sent "
+        "as `job.start` with `count` n and `seed` `derive_seed("
+     << info.seed << ", n, j)` for job j of n plates, so the jobs are "
+     << (info.jobs_per_group == 1 ? std::string("the first job") : sprint("the first %zu jobs", info.jobs_per_group))
+     << " of each plate count from " << info.min_plates << " to " << info.max_plates
+     << " in the simulator's tables of `results.md`. The job's end is awaited by polling `status`; its figures are "
+        "read from the record (`history`). A job not ended within "
+     << sprint("%.0f s", info.job_timeout_s)
+     << " of wall time counts as failed and its daemon is killed; a fresh one runs the next job.\n"
+     << "- Simulator: the same scheduler on the same jobs in-process (`sim::run_episode`).\n"
+     << "- A job not done counts at " << info.max_steps << " steps in the means. Over LB is the mean makespan "
+        "over the mean LB. Live / sim is the mean over jobs done in both of the live makespan over the "
+        "simulator's, less 1. Prediction error is the mean over done jobs of |makespan / predicted - 1|, the "
+        "prediction being the daemon's own lookahead at job start.\n\n";
+
+  md << "| scheduler | hbeamd --controller | controller in the record | jobs | done live | done sim | mean steps live "
+        "| mean steps sim | live / sim | over LB live | over LB sim | prediction error |\n"
+     << "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const auto& s : all) {
+    const LiveSummary t = summarise_live(s.jobs, info.max_steps);
+    md << "| " << table_text(s.display) << " | `" << table_text(s.controller) << "` | "
+       << table_text(joined(t.controllers)) << " | " << t.jobs << " | " << t.done << " | " << t.sim_done << " | "
+       << cell(t.mean_makespan, "%.1f") << " | " << cell(t.sim_mean_makespan, "%.1f") << " | "
+       << cell(t.live_over_sim_pct, "%+.2f%%") << " | " << cell(t.over_lb, "%.4f") << " | "
+       << cell(t.sim_over_lb, "%.4f") << " | " << cell(t.mean_abs_predicted_pct, "%.2f%%") << " |\n";
+  }
+  md << "\nPer plate count:\n\n"
+     << "| plates | scheduler | LB | done live | mean steps live | mean steps sim | live / sim | prediction error |\n"
+     << "|---:|---|---:|---:|---:|---:|---:|---:|\n";
+  for (std::size_t n = info.min_plates; n <= info.max_plates; ++n) {
+    for (const auto& s : all) {
+      const LiveSummary t = summarise_live(s.jobs, info.max_steps, n);
+      if (t.jobs == 0) continue;
+      md << "| " << n << " | " << table_text(s.display) << " | " << cell(t.mean_lb, "%.1f") << " | " << t.done << "/"
+         << t.jobs << " | " << cell(t.mean_makespan, "%.1f") << " | " << cell(t.sim_mean_makespan, "%.1f") << " | "
+         << cell(t.live_over_sim_pct, "%+.2f%%") << " | " << cell(t.mean_abs_predicted_pct, "%.2f%%") << " |\n";
+    }
+  }
+  md << "\n";
+
+  // What the table does not show: the jobs that went wrong and a daemon that ran something else.
+  std::vector<std::string> notes;
+  for (const auto& s : all) {
+    const LiveSummary t = summarise_live(s.jobs, info.max_steps);
+    if (t.controllers.size() > 1 || (t.controllers.size() == 1 && t.controllers.front() != s.expected)) {
+      notes.push_back(s.display + ": asked for `--controller " + s.controller + "` (" + s.expected +
+                      "), the record names " + joined(t.controllers) + ".");
+    }
+    if (t.other_jobs > 0)
+      notes.push_back(s.display + sprint(": %zu jobs in the record are not the simulator's job.", t.other_jobs));
+    for (const auto& j : s.jobs) {
+      if (j.done() && j.note.empty()) continue;
+      notes.push_back(s.display + sprint(": %zu plates, seed %llu: ", j.plates, static_cast<unsigned long long>(j.seed)) +
+                      j.outcome + (j.note.empty() ? "" : " (" + j.note + ")") + ".");
+    }
+  }
+  if (notes.empty()) {
+    md << "Every job was done live, by the controller asked for, on the simulator's job.\n\n";
+  } else {
+    md << "Notes:\n\n";
+    for (const auto& n : notes) md << "- " << n << "\n";
+    md << "\n";
+  }
+  md << "Every job's figures: `results/live_jobs.csv`.\n";
+  return md.str();
+}
+
+std::string live_jobs_csv(const std::vector<LiveScheduler>& all) {
+  std::ostringstream out;
+  out << "scheduler,controller_arg,plates,seed,outcome,record_id,record_controller,makespan_steps,lb_steps,"
+         "predicted_steps,same_job,sim_done,sim_makespan_steps,note\n";
+  for (const auto& s : all) {
+    for (const auto& j : s.jobs) {
+      out << csv_text(s.key) << "," << csv_text(s.controller) << "," << j.plates << "," << j.seed << ","
+          << csv_text(j.outcome) << "," << j.record_id << "," << csv_text(j.controller) << "," << j.makespan_steps
+          << "," << j.lb_steps << "," << j.predicted_steps << "," << (j.same_job ? 1 : 0) << ","
+          << (j.sim_done ? 1 : 0) << "," << j.sim_makespan_steps << "," << csv_text(j.note) << "\n";
+    }
+  }
+  return out.str();
+}
+
+std::string splice_live_section(const std::string& results_md, const std::string& section) {
+  const std::string block = std::string(kLiveBegin) + "\n" + section + (section.ends_with("\n") ? "" : "\n") +
+                            kLiveEnd + "\n";
+  const auto begin = results_md.find(kLiveBegin);
+  const auto end = begin == std::string::npos ? std::string::npos : results_md.find(kLiveEnd, begin);
+  if (end != std::string::npos) {
+    std::size_t after = end + std::string_view(kLiveEnd).size();
+    if (after < results_md.size() && results_md[after] == '\n') ++after;
+    return results_md.substr(0, begin) + block + results_md.substr(after);
+  }
+  const auto plots = results_md.find("\n## Plots");
+  if (plots != std::string::npos) return results_md.substr(0, plots + 1) + block + "\n" + results_md.substr(plots + 1);
+  std::string out = results_md;
+  if (!out.empty() && !out.ends_with("\n")) out += "\n";
+  if (!out.empty()) out += "\n";
+  return out + block;
 }
 
 }  // namespace hbeam::report

@@ -111,4 +111,88 @@ struct ModelSpec {
 /// The paper's spelling of a learner's short name (rmappo -> rMAPPO); other names are kept.
 [[nodiscard]] std::string display_name(const std::string& name);
 
+// --- the live cell (hbeam-report --live) ------------------------------------------------------------
+
+/// One job of the live comparison: what hbeamd's production record says, beside what the simulator
+/// did on the same job with the same scheduler.
+struct LiveJob {
+  std::size_t plates = 0;       ///< Plate count.
+  std::uint64_t seed = 0;       ///< The seed sent with job.start; the simulator's job is made from it too.
+  /// The record's status ("done", "failed"), or why the record has no end: "timeout", "fault",
+  /// "refused" (job.start answered an error) or "no daemon" (it did not start or answer).
+  std::string outcome;
+  std::int64_t record_id = 0;   ///< The record's job id; 0 when it holds none.
+  int makespan_steps = 0;       ///< The record's makespan (0 without one).
+  int lb_steps = 0;             ///< The job's lower bound (the record's, else the simulator's).
+  int predicted_steps = 0;      ///< The daemon's prediction at job start (0 without one).
+  std::string controller;       ///< The controller the record names.
+  bool same_job = false;        ///< The record's plates are exactly the simulator's job.
+  bool sim_done = false;        ///< The simulator finished the job.
+  int sim_makespan_steps = 0;   ///< The simulator's makespan (steps taken when it failed).
+  std::string note;             ///< What went wrong or changed (a fallback), in words, for the report.
+  /// The record says the job is done.
+  [[nodiscard]] bool done() const noexcept { return outcome == "done"; }
+};
+
+/// One scheduler of the live comparison and its jobs.
+struct LiveScheduler {
+  std::string key;         ///< fixed, lowest-first, planner, or the model's short name.
+  std::string display;     ///< Name in the tables.
+  std::string controller;  ///< What hbeamd was given: --controller VALUE.
+  std::string expected;    ///< The controller name the record shows when hbeamd runs what it was given.
+  std::vector<LiveJob> jobs;  ///< In job order: plate counts ascending, then job index.
+};
+
+/// The figures of some live jobs beside the simulator's on the same jobs.
+struct LiveSummary {
+  std::size_t jobs = 0;                ///< Jobs run.
+  std::size_t done = 0;                ///< Jobs the record says are done.
+  std::size_t sim_done = 0;            ///< Jobs the simulator finished.
+  double mean_lb = 0.0;                ///< Mean lower bound.
+  double mean_makespan = 0.0;          ///< Live mean makespan; a job not done counts at max_steps.
+  double sim_mean_makespan = 0.0;      ///< The simulator's, counted the same way.
+  double over_lb = 0.0;                ///< Live mean makespan over mean LB (ratio of the means, as hbeam-eval).
+  double sim_over_lb = 0.0;            ///< The simulator's.
+  double mean_abs_predicted_pct = 0.0; ///< Mean over done jobs of |makespan / predicted - 1|, in percent.
+  std::size_t predicted_jobs = 0;      ///< Done jobs with a prediction.
+  double live_over_sim_pct = 0.0;      ///< Mean over jobs done live and in the simulator of live / sim - 1, %.
+  std::size_t paired_jobs = 0;         ///< Jobs done in both.
+  std::vector<std::string> controllers;  ///< The controllers the record names, sorted, once each.
+  std::size_t other_jobs = 0;          ///< Jobs whose record holds other plates than the simulator's job.
+};
+
+/// Summarises the jobs of `plates` plates (0: all of them); NaN for a mean over nothing.
+[[nodiscard]] LiveSummary summarise_live(const std::vector<LiveJob>& jobs, int max_steps, std::size_t plates = 0);
+
+/// How a live comparison was run, for its report.
+struct LiveRunInfo {
+  std::string command;            ///< The command line.
+  std::string started_utc;        ///< When it started, ISO 8601 UTC.
+  std::string machine;            ///< CPUs and load when it started, in words.
+  double time_scale = 1.0;        ///< hbeamd --time-scale.
+  std::size_t min_plates = 0;     ///< Fewest plates.
+  std::size_t max_plates = 0;     ///< Most plates.
+  std::size_t jobs_per_group = 0; ///< Jobs per plate count.
+  std::uint64_t seed = 0;         ///< Base seed.
+  int max_steps = 0;              ///< The cell's step limit.
+  double dt = 0.0;                ///< Seconds per step.
+  double job_timeout_s = 0.0;     ///< Wall-time bound of one job.
+  double wall_seconds = 0.0;      ///< Wall time of the whole run.
+};
+
+/// The markers around the live section inside results.md.
+inline constexpr const char* kLiveBegin = "<!-- hbeam-report --live: begin -->";
+/// End marker of the live section.
+inline constexpr const char* kLiveEnd = "<!-- hbeam-report --live: end -->";
+
+/// The live comparison as a markdown section ("## ..."), with the tables and the failures.
+[[nodiscard]] std::string live_section(const LiveRunInfo& info, const std::vector<LiveScheduler>& all);
+
+/// One CSV row per live job (with a header line): what the record and the simulator said.
+[[nodiscard]] std::string live_jobs_csv(const std::vector<LiveScheduler>& all);
+
+/// results.md with `section` between kLiveBegin and kLiveEnd: replacing what the markers held, else
+/// inserted before "## Plots", else appended.
+[[nodiscard]] std::string splice_live_section(const std::string& results_md, const std::string& section);
+
 }  // namespace hbeam::report

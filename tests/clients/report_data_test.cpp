@@ -176,5 +176,90 @@ TEST(TrainingLog, NoLogsAtAllIsNotAnError) {
   EXPECT_TRUE(log.groups.empty());
 }
 
+// --- the live comparison -----------------------------------------------------------------------------
+
+LiveJob live_job(std::size_t plates, const std::string& outcome, int makespan, int predicted, int lb, bool sim_done,
+                 int sim_makespan) {
+  LiveJob j;
+  j.plates = plates;
+  j.seed = 7;
+  j.outcome = outcome;
+  j.record_id = 1;
+  j.makespan_steps = makespan;
+  j.predicted_steps = predicted;
+  j.lb_steps = lb;
+  j.controller = "planner";
+  j.same_job = true;
+  j.sim_done = sim_done;
+  j.sim_makespan_steps = sim_makespan;
+  return j;
+}
+
+TEST(LiveSummary, FailedJobsCountAtTheLimitAndErrorsOnlyOverDoneJobs) {
+  const std::vector<LiveJob> jobs{live_job(6, "done", 440, 400, 400, true, 400),
+                                  live_job(6, "timeout", 0, 420, 420, true, 420),
+                                  live_job(7, "done", 500, 500, 480, false, 2500)};
+  const LiveSummary all = summarise_live(jobs, 2500);
+  EXPECT_EQ(all.jobs, 3u);
+  EXPECT_EQ(all.done, 2u);
+  EXPECT_EQ(all.sim_done, 2u);
+  EXPECT_DOUBLE_EQ(all.mean_makespan, (440.0 + 2500.0 + 500.0) / 3.0);
+  EXPECT_DOUBLE_EQ(all.sim_mean_makespan, (400.0 + 420.0 + 2500.0) / 3.0);
+  EXPECT_DOUBLE_EQ(all.mean_lb, (400.0 + 420.0 + 480.0) / 3.0);
+  EXPECT_DOUBLE_EQ(all.over_lb, all.mean_makespan / all.mean_lb);
+  EXPECT_EQ(all.predicted_jobs, 2u);
+  EXPECT_NEAR(all.mean_abs_predicted_pct, (10.0 + 0.0) / 2.0, 1e-9);
+  EXPECT_EQ(all.paired_jobs, 1u);  // the only job done in both
+  EXPECT_NEAR(all.live_over_sim_pct, 10.0, 1e-9);
+  EXPECT_EQ(all.controllers, std::vector<std::string>{"planner"});
+
+  const LiveSummary seven = summarise_live(jobs, 2500, 7);
+  EXPECT_EQ(seven.jobs, 1u);
+  EXPECT_TRUE(std::isnan(seven.live_over_sim_pct));
+  EXPECT_TRUE(std::isnan(summarise_live(jobs, 2500, 9).mean_makespan));
+}
+
+TEST(LiveSection, TablesNotesAndTheSplice) {
+  LiveRunInfo info;
+  info.command = "hbeam-report --live";
+  info.time_scale = 20;
+  info.min_plates = 6;
+  info.max_plates = 7;
+  info.jobs_per_group = 1;
+  info.seed = 1;
+  info.max_steps = 2500;
+  info.dt = 0.1;
+  LiveScheduler fixed{"fixed", "fixed", "fixed", "fixed", {live_job(6, "done", 450, 449, 420, true, 450)}};
+  fixed.jobs.front().controller = "planner";  // the daemon ran something else
+  LiveScheduler planner{"planner", "planner", "planner", "planner",
+                        {live_job(6, "fault", 0, 420, 420, true, 420), live_job(7, "done", 490, 490, 490, true, 490)}};
+  planner.jobs.front().note = "latched: W3 watchdog";
+  const std::string md = live_section(info, {fixed, planner});
+  EXPECT_NE(md.find("| fixed | `fixed` | planner | 1 | 1 | 1 | 450.0 | 450.0 | +0.00% | 1.0714 | 1.0714 | 0.22% |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| planner | `planner` | planner | 2 | 1 | 2 | 1495.0 | 455.0 | +0.00% |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| 7 | planner | 490.0 | 1/1 | 490.0 | 490.0 | +0.00% | 0.00% |"), std::string::npos) << md;
+  EXPECT_NE(md.find("fixed: asked for `--controller fixed` (fixed), the record names planner."), std::string::npos) << md;
+  EXPECT_NE(md.find("planner: 6 plates, seed 7: fault (latched: W3 watchdog)."), std::string::npos) << md;
+  const std::string csv = live_jobs_csv({fixed, planner});
+  EXPECT_EQ(csv.substr(0, csv.find('\n')),
+            "scheduler,controller_arg,plates,seed,outcome,record_id,record_controller,makespan_steps,lb_steps,"
+            "predicted_steps,same_job,sim_done,sim_makespan_steps,note");
+  EXPECT_NE(csv.find("\"planner\",\"planner\",6,7,\"fault\",1,\"planner\",0,420,420,1,1,420,\"latched: W3 watchdog\""),
+            std::string::npos)
+      << csv;
+
+  // Inserted before the plots, then replaced in place, never doubled.
+  const std::string results = "# R\n\n## Tables\n\nt\n\n## Plots\n\np\n";
+  const std::string once = splice_live_section(results, "## Live\n\nfirst\n");
+  EXPECT_EQ(once, std::string("# R\n\n## Tables\n\nt\n\n") + kLiveBegin + "\n## Live\n\nfirst\n" + kLiveEnd +
+                      "\n\n## Plots\n\np\n");
+  const std::string twice = splice_live_section(once, "## Live\n\nsecond\n");
+  EXPECT_EQ(twice, std::string("# R\n\n## Tables\n\nt\n\n") + kLiveBegin + "\n## Live\n\nsecond\n" + kLiveEnd +
+                       "\n\n## Plots\n\np\n");
+  EXPECT_EQ(splice_live_section("# R\n", "## L\n"), std::string("# R\n\n") + kLiveBegin + "\n## L\n" + kLiveEnd + "\n");
+}
+
 }  // namespace
 }  // namespace hbeam::report
