@@ -8,6 +8,8 @@
 #include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/protocol/errors.hpp"
 #include "hbeam/sim/environment.hpp"
+#include "hbeam/sim/fixed_policy.hpp"
+#include "hbeam/sim/lowest_first_policy.hpp"
 #include "hbeam/sim/planner.hpp"
 
 namespace hbeam::daemon {
@@ -20,6 +22,10 @@ namespace {
 
 constexpr std::size_t kLatencyRing = 2048;
 constexpr int kLookaheadEverySteps = 50;  // 5 s of cell time
+constexpr int kLostLimit = 20;            // steps a station may follow no plan state (2 s of cell time)
+constexpr int kStallMargin = 50;          // steps past the lookahead's next plate event
+constexpr int kStallLimit = 400;          // steps without a plate event, whatever was predicted
+constexpr std::chrono::milliseconds kPlanningLimit{2000};  // wall time for the start prediction
 
 std::uint32_t micros_since(Clock::time_point t0) {
   const auto us = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - t0).count();
@@ -70,21 +76,30 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
       histograms_.round_trip[i].observe(std::chrono::duration_cast<std::chrono::nanoseconds>(d));
     });
   }
-  if (!config.model.empty()) {
+  const std::string& wanted = config.controller;
+  if (wanted == "fixed") {
+    primary_kind_ = ControllerKind::kFixed;
+  } else if (wanted == "lowest-first") {
+    primary_kind_ = ControllerKind::kLowestFirst;
+  } else if (wanted == "planner" || (wanted.empty() && config.model.empty())) {
+    primary_kind_ = ControllerKind::kPlanner;
+  } else {
+    primary_kind_ = ControllerKind::kModel;
     try {
       model_ = policy::load_model(config.model, static_cast<std::uint32_t>(sim::kObservationLayoutVersion));
       auto probe = std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
-      use_learned_ = true;
       spdlog::info("controller: learned model '{}' ({})", config.model, probe->name());
     } catch (const std::exception& e) {
       model_.reset();
+      primary_kind_ = ControllerKind::kPlanner;
       fallback_reason_ = e.what();
       spdlog::warn("controller: model '{}' cannot be used ({}); the planner decides", config.model, e.what());
     }
-  } else {
-    spdlog::info("controller: planner (no model given)");
   }
-  controller_ = make_controller(use_learned_);
+  controller_ = make_controller(primary_kind_);
+  if (primary_kind_ != ControllerKind::kModel) spdlog::info("controller: {}", controller_->name());
+  lookahead_ = std::make_unique<LookaheadWorker>(io.get_executor(), config.cell, make_controller(primary_kind_),
+                                                 [this](const LookaheadResult& r) { on_lookahead(r); });
   read_latency_us_.reserve(kLatencyRing);
   decide_latency_us_.reserve(kLatencyRing);
   step_latency_us_.reserve(kLatencyRing);
@@ -92,11 +107,19 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
 
 Cell::~Cell() {
   timer_.cancel();
+  lookahead_.reset();  // joins the worker before the model and controllers go
   for (auto& l : links_) l->stop();
 }
 
-std::unique_ptr<sim::Controller> Cell::make_controller(bool learned) const {
-  if (learned && model_) return std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
+std::unique_ptr<sim::Controller> Cell::make_controller(ControllerKind kind) const {
+  switch (kind) {
+    case ControllerKind::kFixed: return std::make_unique<sim::FixedPolicy>();
+    case ControllerKind::kLowestFirst: return std::make_unique<sim::LowestFirstPolicy>();
+    case ControllerKind::kModel:
+      if (model_) return std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
+      break;
+    case ControllerKind::kPlanner: break;
+  }
   return std::make_unique<sim::Planner>();
 }
 
@@ -112,24 +135,30 @@ void Cell::start() {
     j.lb_steps = row->lb_steps;
     j.predicted_steps = row->predicted_steps;
     j.generation = ++job_generation_;
+    std::array<sim::PlateStatus, sim::kMaxPlates> plates{};
+    for (std::size_t i = 0; i < plates.size(); ++i)
+      plates[i] = i < j.job.size() ? sim::PlateStatus::kPending : sim::PlateStatus::kDone;
     for (const auto& pr : row->plates) {
       const auto idx = static_cast<std::size_t>(pr.index);
       if (pr.status == "done") {
-        j.plates[idx] = sim::PlateStatus::kDone;
+        plates[idx] = sim::PlateStatus::kDone;
         ++j.plates_done;
         j.step = std::max(j.step, pr.done_step);
-      } else {
+      } else if (pr.status == "in_progress") {
         // A plate in progress lost its programs with the restart: it is pending again, never done twice.
-        if (pr.status == "in_progress") (void)record_.revert_plate(j.id, pr.index);
-        j.plates[idx] = sim::PlateStatus::kPending;
+        (void)record_.revert_plate(j.id, pr.index);
       }
     }
-    j.g = GPhase::kReturning;  // G goes home and grips again; Returning turns into Gripping at home
-    spdlog::info("job {}: resuming from the record, {} of {} plates done", j.id, j.plates_done, j.job.size());
-    (void)record_.add_event(j.id, "job.resume", -1, json{{"plates_done", j.plates_done}}.dump());
+    j.start.plates = plates;
+    j.start.plates_done = j.plates_done;
+    j.plates = plates;
+    j.last_event_step = j.step;
+    // A restart never moves a robot by itself: the job waits, paused, for an operator's resume.
+    spdlog::warn("job {}: found unfinished in the record ({} of {} plates done); paused until job.resume", j.id,
+                 j.plates_done, j.job.size());
+    (void)record_.add_event(j.id, "job.restart", -1, json{{"plates_done", j.plates_done}}.dump());
     job_ = std::move(j);
-    mode_ = Mode::kRunning;
-    controller_->reset(config_.cell, job_->job, live_state());
+    mode_ = Mode::kPaused;
   }
   next_tick_ = Clock::now();
   schedule_tick();
@@ -159,13 +188,18 @@ void Cell::tick() {
     ++overruns_;
     return;
   }
-  for (const auto& l : links_)
-    if (!l->up()) return;
-  step_in_flight_ = true;
-  pending_reads_ = static_cast<int>(sim::kAgentCount);
-  read_started_ = Clock::now();
+  // Every link that is up is read, also while another is down: status shows the truth.
+  pending_reads_ = 0;
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
     read_ok_[i] = false;
+    read_pending_[i] = links_[i]->up();
+    pending_reads_ += read_pending_[i] ? 1 : 0;
+  }
+  if (pending_reads_ == 0) return;
+  step_in_flight_ = true;
+  read_started_ = Clock::now();
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    if (!read_pending_[i]) continue;
     links_[i]->call(p::ReadStateRequest{}, [this, i](std::error_code ec, p::StateReply st) {
       if (!ec) {
         live_[i] = st;
@@ -177,58 +211,35 @@ void Cell::tick() {
   }
 }
 
-sim::CellState Cell::live_state() const {
-  sim::CellState s;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) s.y[i] = live_[i].base_y;
-  if (!job_) {
-    s.gripper_phase = sim::GripperPhase::kDone;
-    return s;
-  }
-  const ActiveJob& j = *job_;
-  s.step = j.step;
-  s.plates = j.plates;
-  s.plates_done = j.plates_done;
-  s.coop_plate = -1;
-  s.coop_welder = -1;
-  switch (j.g) {
-    case GPhase::kGripping:
-      s.gripper_phase = sim::GripperPhase::kGripping;
-      s.phase_steps = live_[sim::kGripper].program == p::ProgramKind::kGrip ? live_[sim::kGripper].program_step : 0;
-      break;
-    case GPhase::kCarrying: s.gripper_phase = sim::GripperPhase::kCarrying; break;
-    case GPhase::kSnapping:
-    case GPhase::kCooperating:
-      s.gripper_phase = sim::GripperPhase::kCooperating;
-      s.phase_steps = live_[sim::kGripper].program == p::ProgramKind::kRivet ? live_[sim::kGripper].program_step : 0;
-      s.coop_plate = j.coop_plate;
-      s.coop_welder = j.coop_welder;
-      break;
-    case GPhase::kReturning: s.gripper_phase = sim::GripperPhase::kReturning; break;
-    case GPhase::kFinalReturn: s.gripper_phase = sim::GripperPhase::kFinalReturn; break;
-    case GPhase::kDone: s.gripper_phase = sim::GripperPhase::kDone; break;
-  }
-  for (std::size_t w = sim::kW1; w <= sim::kW4; ++w) {
-    sim::WelderPhase ph = sim::WelderPhase::kFree;
-    if (j.g == GPhase::kFinalReturn) ph = sim::WelderPhase::kFinalReturn;
-    if (j.g == GPhase::kDone) ph = sim::WelderPhase::kDone;
-    if (static_cast<int>(w) == j.coop_welder && j.w_slot != Slot::kDone) ph = sim::WelderPhase::kCooperating;
-    s.welder_phase[w - 1] = ph;
-  }
-  if (j.coop_plate >= 0 && j.plates[static_cast<std::size_t>(j.coop_plate)] == sim::PlateStatus::kPending)
-    s.plates[static_cast<std::size_t>(j.coop_plate)] = sim::PlateStatus::kInProgress;
-  return s;
+std::array<StationView, sim::kAgentCount> Cell::station_views() const noexcept {
+  std::array<StationView, sim::kAgentCount> v{};
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i)
+    v[i] = {live_[i].base_y, live_[i].target_y, live_[i].program, live_[i].program_step};
+  return v;
 }
 
-bool Cell::at_rest(std::size_t agent, double y) const noexcept {
-  const auto& st = live_[agent];
-  return st.target_y == st.base_y && std::abs(st.base_y - y) <= sim::kTolerance;
+sim::CellState Cell::start_state() const {
+  // A job's plan starts from where the robots are: home with G gripping (sim's initial state), or,
+  // when a robot is elsewhere, G first going home.
+  const sim::CellParams& params = config_.cell;
+  sim::CellState s = sim::initial_state(params, job_->job);
+  s.plates = job_->start.plates;
+  s.plates_done = job_->start.plates_done;
+  bool at_home = true;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    s.y[i] = live_[i].base_y;
+    at_home = at_home && std::abs(s.y[i] - sim::home_position(params, i)) <= sim::kTolerance;
+  }
+  if (!at_home || live_[sim::kGripper].program != p::ProgramKind::kNone)
+    s.gripper_phase = sim::GripperPhase::kReturning;
+  return s;
 }
 
 void Cell::on_reads_done() {
   step_in_flight_ = false;
   if (stopping_) return;
-  for (bool ok : read_ok_)
-    if (!ok) return;  // a link failed: on_link_down handles it
+  bool all_read = true;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) all_read = all_read && read_ok_[i];
   ++loop_steps_;
   const std::uint32_t read_us = micros_since(read_started_);
   last_read_us_ = read_us;
@@ -240,17 +251,24 @@ void Cell::on_reads_done() {
 
   // Safety first: a station fault or a measured separation under d_safe stops everything.
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (live_[i].state == p::StationState::kFault && mode_ != Mode::kFault) {
+    if (read_ok_[i] && live_[i].state == p::StationState::kFault && mode_ != Mode::kFault) {
       latch_fault("station_fault", config_.stations[i].name + ": " + std::string(p::to_string(live_[i].fault)));
     }
   }
-  sim::CellState measured;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) measured.y[i] = live_[i].base_y;
-  if (mode_ != Mode::kFault && sim::has_collision(config_.cell, measured)) {
-    latch_fault("separation", "measured track separation under d_safe (left " +
-                                  std::to_string(sim::track_separation(measured, 0)) + " m, right " +
-                                  std::to_string(sim::track_separation(measured, 1)) + " m)");
+  for (int side = 0; side < 2 && mode_ != Mode::kFault; ++side) {
+    const std::size_t low = sim::low_welder(side);
+    if (!read_ok_[low] || !read_ok_[low + 1]) continue;
+    sim::CellState measured;
+    measured.y[low] = live_[low].base_y;
+    measured.y[low + 1] = live_[low + 1].base_y;
+    measured.y[sim::low_welder(1 - side)] = 0.0;
+    measured.y[sim::low_welder(1 - side) + 1] = config_.cell.beam_length;
+    if (sim::has_collision(config_.cell, measured))
+      latch_fault("separation", "measured track separation under d_safe on the " +
+                                    std::string(side == 0 ? "left" : "right") + " track (" +
+                                    std::to_string(sim::track_separation(measured, side)) + " m)");
   }
+  if (!all_read) return;  // a link is down: no decision (a job latched link_lost)
   if (mode_ == Mode::kIdle || mode_ == Mode::kRunning) {
     bool all_operational = true;
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
@@ -274,122 +292,34 @@ void Cell::on_reads_done() {
 void Cell::advance_job() {
   ActiveJob& j = *job_;
   const sim::CellParams& params = config_.cell;
+  if (!j.cycle) {
+    // Waiting for the start prediction; a worker that does not answer in time does not hold the job.
+    if (Clock::now() - j.planning_since > kPlanningLimit) {
+      spdlog::warn("job {}: no start prediction within {} ms; starting without one", j.id, kPlanningLimit.count());
+      begin_plan(Prediction{});
+    }
+    return;
+  }
   const auto decide_start = Clock::now();
-  const double g_home = sim::home_position(params, sim::kGripper);
-  std::array<std::optional<double>, sim::kAgentCount> targets{};
-  std::array<bool, sim::kAgentCount> decided{};
-  const auto& g = live_[sim::kGripper];
-
-  // The production cycle, driven by what the stations report.
-  switch (j.g) {
-    case GPhase::kGripping:
-      if (j.g_slot == Slot::kIdle) {
-        if (at_rest(sim::kGripper, g_home)) start_program(sim::kGripper, p::ProgramKind::kGrip, ++j.grips, true);
-      } else if (j.g_slot == Slot::kRunning && g.program == p::ProgramKind::kNone) {
-        j.g_slot = Slot::kIdle;
-        j.g = GPhase::kCarrying;
-      }
-      break;
-    case GPhase::kSnapping: {
-      const double y = j.job[static_cast<std::size_t>(j.coop_plate)].y;
-      const auto w = static_cast<std::size_t>(j.coop_welder);
-      const auto plate_id = static_cast<std::uint32_t>(j.coop_plate + 1);
-      if (at_rest(sim::kGripper, y) && at_rest(w, y)) {
-        if (j.g_slot == Slot::kIdle) start_program(sim::kGripper, p::ProgramKind::kRivet, plate_id, true);
-        if (j.w_slot == Slot::kIdle) start_program(w, p::ProgramKind::kWeld, plate_id, false);
-      } else {
-        if (!at_rest(sim::kGripper, y)) targets[sim::kGripper] = y;
-        if (!at_rest(w, y)) targets[w] = y;
-      }
-      if (j.g_slot == Slot::kRunning && j.w_slot == Slot::kRunning) j.g = GPhase::kCooperating;
-      break;
-    }
-    case GPhase::kCooperating: {
-      const auto w = static_cast<std::size_t>(j.coop_welder);
-      if (j.g_slot == Slot::kRunning && g.program == p::ProgramKind::kNone) j.g_slot = Slot::kDone;
-      if (j.w_slot == Slot::kRunning && live_[w].program == p::ProgramKind::kNone) j.w_slot = Slot::kDone;
-      if (j.g_slot == Slot::kDone && j.w_slot == Slot::kDone) {
-        complete_plate();
-        // G sets off home in the step it is released, as in sim, not one read later.
-        if (mode_ == Mode::kRunning && j.g == GPhase::kReturning && !at_rest(sim::kGripper, g_home))
-          targets[sim::kGripper] = g_home;
-      }
-      break;
-    }
-    case GPhase::kReturning:
-      if (at_rest(sim::kGripper, g_home)) {
-        j.g = GPhase::kGripping;
-        j.g_slot = Slot::kIdle;
-        start_program(sim::kGripper, p::ProgramKind::kGrip, ++j.grips, true);
-      } else {
-        targets[sim::kGripper] = g_home;
-      }
-      break;
-    case GPhase::kFinalReturn: {
-      bool all_home = true;
-      for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-        const double home = sim::home_position(params, i);
-        if (!at_rest(i, home)) {
-          all_home = false;
-          targets[i] = home;
-        }
-      }
-      if (all_home) {
-        finish_job(true);
-        return;
-      }
-      break;
-    }
-    case GPhase::kCarrying:
-    case GPhase::kDone: break;
+  const auto views = station_views();
+  if (j.resync) {
+    j.cycle->resync(views);
+    controller_->reset(params, j.job, j.cycle->state());
+    j.resync = false;
   }
-  // A fault latched above (the record refusing a write) stops the step here: no decision, no move.
+  const CycleStep r = j.cycle->step(views, *controller_);
+  if (r.collision) {
+    latch_fault("plan_collision", "the controller's step would bring a track under d_safe; nothing moved");
+    return;
+  }
+  for (std::size_t e = 0; e < r.event_count && job_ && mode_ == Mode::kRunning; ++e) on_event(r.events[e]);
+  // A fault latched above (the record refusing a write) or the job's end stops the step here.
   if (!job_ || mode_ != Mode::kRunning) return;
-
-  // The cooperation rule, on the live state, with sim's own function.
-  if (j.g == GPhase::kCarrying) {
-    const sim::CellState s = live_state();
-    if (const auto coop = sim::find_cooperation(params, j.job, s)) {
-      j.g = GPhase::kSnapping;
-      j.coop_plate = coop->plate;
-      j.coop_welder = coop->welder;
-      j.g_slot = Slot::kIdle;
-      j.w_slot = Slot::kIdle;
-      const auto w = static_cast<std::size_t>(coop->welder);
-      const std::string& wname = config_.stations[w].name;
-      if (auto ec = record_.start_plate(j.id, coop->plate, config_.stations[sim::kGripper].name, wname, j.step)) {
-        latch_fault("record", "cannot record the start of plate " + std::to_string(coop->plate) + ": " +
-                                  ec.message());
-        return;
-      }
-      (void)record_.add_event(j.id, "plate.start", coop->plate, json{{"welder", wname}, {"step", j.step}}.dump());
-      emit({{"event", "plate.start"}, {"job", j.id}, {"plate", coop->plate}, {"welder", wname}});
-      const double y = j.job[static_cast<std::size_t>(coop->plate)].y;
-      if (!at_rest(sim::kGripper, y)) targets[sim::kGripper] = y;
-      if (!at_rest(w, y)) targets[w] = y;
-    }
-  }
-
-  // The policy decides the agents it is in charge of; every action then passes the separation guard.
-  const sim::CellState s = live_state();
-  bool any_active = false;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) any_active = any_active || sim::is_active(s, i);
-  if (any_active) {
-    sim::Actions actions{};
-    controller_->decide(params, j.job, s, actions);
-    const sim::Actions before = actions;
-    sim::shield_actions(params, j.job, s, actions);
-    if (actions != before) ++shield_adjustments_;
-    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-      if (!sim::is_active(s, i)) continue;
-      decided[i] = true;
-      const double a = std::clamp(actions[i], -1.0, 1.0);
-      if (std::abs(a) < 1e-9) continue;
-      const sim::TrackRange r = sim::track_range(params, i);
-      targets[i] = std::clamp(s.y[i] + a * sim::step_length(params, i), r.min, r.max);
-    }
-  }
-  dispatch(targets, decided);
+  if (r.held) ++held_steps_;
+  if (!r.advanced) ++plan_waits_;
+  supervise(r);
+  if (!job_ || mode_ != Mode::kRunning) return;
+  dispatch(r.intents);
 
   const std::uint32_t decide_us = micros_since(decide_start);
   if (decide_latency_us_.size() < kLatencyRing)
@@ -407,17 +337,109 @@ void Cell::advance_job() {
   if (step_observer_) step_observer_(last_step_);
 
   ++j.step;
-  if (j.step % kLookaheadEverySteps == 0) run_lookahead(false);
+  if (j.step % kLookaheadEverySteps == 0) request_lookahead(false);
   if (j.step >= params.max_steps) {
     spdlog::error("job {}: not done in {} steps", j.id, params.max_steps);
     finish_job(false);
   }
 }
 
-void Cell::dispatch(const std::array<std::optional<double>, sim::kAgentCount>& targets_in,
-                    const std::array<bool, sim::kAgentCount>& decided) {
+void Cell::on_event(const CycleEvent& event) {
+  ActiveJob& j = *job_;
+  j.last_event_step = j.step;
+  switch (event.kind) {
+    case CycleEvent::Kind::kPlateStart: {
+      const std::string& wname = config_.stations[static_cast<std::size_t>(event.welder)].name;
+      if (auto ec = record_.start_plate(j.id, event.plate, config_.stations[sim::kGripper].name, wname, j.step)) {
+        latch_fault("record", "cannot record the start of plate " + std::to_string(event.plate) + ": " +
+                                  ec.message());
+        return;
+      }
+      j.in_progress_plate = event.plate;
+      j.plates[static_cast<std::size_t>(event.plate)] = sim::PlateStatus::kInProgress;
+      (void)record_.add_event(j.id, "plate.start", event.plate, json{{"welder", wname}, {"step", j.step}}.dump());
+      emit({{"event", "plate.start"}, {"job", j.id}, {"plate", event.plate}, {"welder", wname}});
+      break;
+    }
+    case CycleEvent::Kind::kPlateDone: {
+      // Committed before it is reported anywhere.
+      const std::string& wname = config_.stations[static_cast<std::size_t>(event.welder)].name;
+      if (auto ec = record_.finish_plate_with_event(j.id, event.plate, j.step,
+                                                    json{{"welder", wname}, {"step", j.step}}.dump())) {
+        latch_fault("record", "cannot record plate " + std::to_string(event.plate) + " done: " + ec.message());
+        return;
+      }
+      ++j.plates_done;
+      ++plates_completed_;
+      j.in_progress_plate = -1;
+      j.plates[static_cast<std::size_t>(event.plate)] = sim::PlateStatus::kDone;
+      spdlog::info("job {}: plate {} done by G and {} at step {} ({}/{})", j.id, event.plate, wname, j.step,
+                   j.plates_done, j.job.size());
+      emit({{"event", "plate.done"}, {"job", j.id}, {"plate", event.plate}, {"welder", wname}, {"step", j.step},
+            {"plates_done", j.plates_done}, {"plates_total", j.job.size()}});
+      break;
+    }
+    case CycleEvent::Kind::kJobDone:
+      finish_job(true);
+      break;
+  }
+}
+
+void Cell::supervise(const CycleStep& r) {
+  ActiveJob& j = *job_;
+  // A station that follows none of the plan's recent states: its command was lost or refused, or it
+  // cannot move as planned. The plan waits for it a while, then the cell stops, naming it.
+  if (r.lost_agent >= 0) {
+    if (++j.lost_steps > kLostLimit) {
+      const auto a = static_cast<std::size_t>(r.lost_agent);
+      const sim::CellState& s = j.cycle->state();
+      const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
+      latch_fault("not_following",
+                  config_.stations[a].name + " has not followed the plan for " + std::to_string(j.lost_steps) +
+                      " steps: planned y " + std::to_string(s.y[a]) + " " + std::string(p::to_string(expected.first)) +
+                      " step " + std::to_string(expected.second) + ", read y " + std::to_string(live_[a].base_y) +
+                      " target " + std::to_string(live_[a].target_y) + " " +
+                      std::string(p::to_string(live_[a].program)) + " step " + std::to_string(live_[a].program_step));
+    }
+    return;
+  }
+  j.lost_steps = 0;
+  // No silent stall: no plate started or done well past when the lookahead expected one.
+  const int since = j.step - j.last_event_step;
+  const bool late = j.next_event_predicted >= 0 && j.cycle->plan_step() > j.next_event_predicted + kStallMargin;
+  if (!late && since <= kStallLimit) return;
+  const std::string why = "no plate started or done for " + std::to_string(since) + " steps" +
+                          (late ? " (the lookahead expected one by plan step " +
+                                      std::to_string(j.next_event_predicted) + ")"
+                                : "");
+  if (!on_fallback_ && primary_kind_ != ControllerKind::kPlanner) {
+    fall_back(why);
+    j.last_event_step = j.step;
+    j.next_event_predicted = -1;
+    request_lookahead(false);
+    return;
+  }
+  latch_fault("stall", why + " with the " + controller_->name());
+}
+
+void Cell::fall_back(const std::string& reason) {
+  ++fallbacks_;
+  on_fallback_ = true;
+  fallback_reason_ = reason;
+  const std::string from = controller_->name();
+  controller_ = make_controller(ControllerKind::kPlanner);
+  if (job_ && job_->cycle) controller_->reset(config_.cell, job_->job, job_->cycle->state());
+  const std::int64_t id = job_ ? job_->id : 0;
+  spdlog::warn("job {}: {}; the planner takes over from {} at step {}", id, reason, from, job_ ? job_->step : 0);
+  (void)record_.add_event(id, "controller.fallback", -1, json{{"from", from}, {"reason", reason}}.dump());
+  emit({{"event", "controller.fallback"}, {"job", id}, {"from", from}, {"to", controller_->name()},
+        {"reason", reason}});
+}
+
+void Cell::dispatch(const std::array<StationIntent, sim::kAgentCount>& intents) {
   if (mode_ != Mode::kRunning) return;  // never a move while faulted or paused
-  auto targets = targets_in;
+  std::array<std::optional<double>, sim::kAgentCount> targets{};
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) targets[i] = intents[i].move_to;
   // In transit the two mates of a track move on their own clocks: one may finish its step before
   // the other starts. The worst case of every track is checked with sim's collision rule, and a
   // welder that moves towards its mate holds for a step when it could come under d_safe on the way.
@@ -446,10 +468,7 @@ void Cell::dispatch(const std::array<std::optional<double>, sim::kAgentCount>& t
     }
   }
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    const auto& st = live_[i];
     if (targets[i]) {
-      if (*targets[i] == st.target_y && st.target_y != st.base_y) continue;  // already on its way there
-      if (*targets[i] == st.base_y && st.target_y == st.base_y) continue;
       const double speed = i == sim::kGripper ? config_.cell.gripper_speed : config_.cell.welder_speed;
       ++moves_sent_;
       links_[i]->call(p::MoveBaseRequest{*targets[i], speed}, [this, i](std::error_code ec, p::MoveBaseReply) {
@@ -458,55 +477,18 @@ void Cell::dispatch(const std::array<std::optional<double>, sim::kAgentCount>& t
           spdlog::debug("{}: move refused: {}", config_.stations[i].name, ec.message());
         }
       });
-    } else if (decided[i] && st.target_y != st.base_y) {
-      links_[i]->call(p::StopRequest{}, [](std::error_code, p::Ack) {});
     }
+    if (intents[i].program) start_program(i, *intents[i].program, intents[i].plate_id);
   }
 }
 
-void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t plate_id, bool gripper_slot) {
-  ActiveJob& j = *job_;
-  Slot& slot = gripper_slot ? j.g_slot : j.w_slot;
-  slot = Slot::kSent;
-  const std::uint64_t gen = j.generation;
-  links_[agent]->call(p::RunProgramRequest{kind, plate_id},
-                      [this, agent, kind, gen, gripper_slot](std::error_code ec, p::RunProgramReply) {
-                        if (!job_ || job_->generation != gen) return;
-                        Slot& sl = gripper_slot ? job_->g_slot : job_->w_slot;
-                        if (sl != Slot::kSent) return;
-                        if (ec) {
-                          if (ec != std::errc::operation_canceled) ++refused_commands_;
-                          spdlog::debug("{}: {} refused: {}", config_.stations[agent].name, p::to_string(kind),
-                                        ec.message());
-                          sl = Slot::kIdle;  // try again next step
-                          return;
-                        }
-                        sl = Slot::kRunning;
-                      });
-}
-
-void Cell::complete_plate() {
-  ActiveJob& j = *job_;
-  const int plate = j.coop_plate;
-  // Committed before it is reported anywhere.
-  const std::string wname = config_.stations[static_cast<std::size_t>(j.coop_welder)].name;
-  if (auto ec = record_.finish_plate_with_event(j.id, plate, j.step,
-                                                json{{"welder", wname}, {"step", j.step}}.dump())) {
-    latch_fault("record", "cannot record plate " + std::to_string(plate) + " done: " + ec.message());
-    return;
-  }
-  j.plates[static_cast<std::size_t>(plate)] = sim::PlateStatus::kDone;
-  ++j.plates_done;
-  ++plates_completed_;
-  spdlog::info("job {}: plate {} done by G and {} at step {} ({}/{})", j.id, plate, wname, j.step, j.plates_done,
-               j.job.size());
-  emit({{"event", "plate.done"}, {"job", j.id}, {"plate", plate}, {"welder", wname}, {"step", j.step},
-        {"plates_done", j.plates_done}, {"plates_total", j.job.size()}});
-  j.coop_plate = -1;
-  j.coop_welder = -1;
-  j.g_slot = Slot::kIdle;
-  j.w_slot = Slot::kIdle;
-  j.g = sim::pending_plates(j.job, live_state()) > 0 ? GPhase::kReturning : GPhase::kFinalReturn;
+void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t plate_id) {
+  links_[agent]->call(p::RunProgramRequest{kind, plate_id}, [this, agent, kind](std::error_code ec, p::RunProgramReply) {
+    if (!ec) return;
+    if (ec != std::errc::operation_canceled && !is_link_failure(ec)) ++refused_commands_;
+    // The plan re-sends it while it waits; a station that never starts it is named by supervise().
+    spdlog::debug("{}: {} refused: {}", config_.stations[agent].name, p::to_string(kind), ec.message());
+  });
 }
 
 void Cell::finish_job(bool success) {
@@ -535,86 +517,105 @@ void Cell::finish_job(bool success) {
   job_.reset();
   mode_ = Mode::kIdle;
   if (!success) stop_all(false);
+  // The next job starts with the configured scheduler again.
+  if (on_fallback_) {
+    on_fallback_ = false;
+    controller_ = make_controller(primary_kind_);
+  }
   emit(std::move(ev));
 }
 
-void Cell::choose_controller_for_job() {
-  // The learned model runs only when lookahead says it finishes the job safely; else the planner.
-  if (model_) {
-    auto learned = make_controller(true);
-    const Prediction pr = predict(*learned, live_state());
-    if (pr.success) {
-      use_learned_ = true;
-    } else {
-      use_learned_ = false;
-      fallback_reason_ = pr.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout";
-      spdlog::warn("job {}: {} with the model; the planner decides", job_->id, fallback_reason_);
-    }
-  }
-  controller_ = make_controller(use_learned_);
-}
-
-Prediction Cell::predict(sim::Controller& controller, const sim::CellState& state) const {
-  sim::Environment env(config_.cell);
-  env.restore(job_->job, state);
-  controller.reset(config_.cell, job_->job, state);
-  while (!env.done()) {
-    sim::Actions a{};
-    controller.decide(config_.cell, env.job(), env.state(), a);
-    sim::shield_actions(config_.cell, env.job(), env.state(), a);
-    (void)env.step(a);
-  }
-  const sim::EpisodeResult r = env.result();
-  return {r.success, r.collision, r.timeout, r.makespan_steps};
-}
-
-void Cell::run_lookahead(bool at_start) {
+void Cell::request_lookahead(bool at_start) {
   if (!job_) return;
   ++lookaheads_;
-  auto copy = make_controller(use_learned_);
-  const Prediction pr = predict(*copy, live_state());
-  if (at_start) job_->predicted_steps = pr.makespan_steps;
-  job_->eta_makespan_steps = pr.makespan_steps;
-  if (!pr.success && use_learned_) {
-    use_learned_ = false;
-    fallback_reason_ = pr.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout";
-    spdlog::warn("job {}: {} with the model at step {}; the planner takes over", job_->id, fallback_reason_,
-                 job_->step);
-    controller_ = make_controller(false);
-    controller_->reset(config_.cell, job_->job, live_state());
+  LookaheadRequest rq;
+  rq.tag = ++lookahead_tag_;
+  rq.job = job_->job;
+  rq.state = at_start || !job_->cycle ? job_->start : job_->cycle->state();
+  rq.primary = !on_fallback_;
+  rq.planner_if_failed = at_start;
+  lookahead_->submit(std::move(rq));
+}
+
+void Cell::on_lookahead(const LookaheadResult& r) {
+  if (!job_ || r.tag != lookahead_tag_ || stopping_) return;  // a newer request, or the job is gone
+  if (!job_->cycle) {
+    if (!r.first.success && !on_fallback_ && primary_kind_ != ControllerKind::kPlanner)
+      fall_back(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout");
+    begin_plan(r.planner && !r.first.success ? *r.planner : r.first);
+    return;
   }
+  ActiveJob& j = *job_;
+  j.eta_makespan_steps = r.first.makespan_steps;
+  j.next_event_predicted = r.first.next_event_step;
+  if (!r.first.success && !on_fallback_ && primary_kind_ != ControllerKind::kPlanner) {
+    fall_back(std::string(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout") +
+              " at plan step " + std::to_string(j.cycle->plan_step()));
+    request_lookahead(false);
+  }
+}
+
+void Cell::begin_plan(const Prediction& prediction) {
+  ActiveJob& j = *job_;
+  j.predicted_steps = prediction.makespan_steps;
+  j.eta_makespan_steps = prediction.makespan_steps;
+  j.next_event_predicted = prediction.next_event_step;
+  if (auto ec = record_.set_predicted_steps(j.id, j.predicted_steps))
+    spdlog::error("job {}: cannot record its prediction: {}", j.id, ec.message());
+  try {
+    j.cycle.emplace(config_.cell, j.job, j.start);
+  } catch (const std::exception& e) {
+    latch_fault("plan", std::string("cannot plan the job: ") + e.what());
+    return;
+  }
+  controller_->reset(config_.cell, j.job, j.start);
+  spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controller_->name(),
+               j.lb_steps);
+  emit({{"event", "job.plan"}, {"job", j.id}, {"predicted_steps", j.predicted_steps},
+        {"controller", controller_->name()}});
 }
 
 CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> seed) {
   if (job_) return CommandReply::failure("a job is active (job " + std::to_string(job_->id) + ")");
   if (mode_ == Mode::kFault) return CommandReply::failure("a fault is latched: reset first");
   if (auto err = sim::check_job(job, config_.cell)) return CommandReply::failure("bad job: " + *err);
+  if (auto why = not_ready_reason()) return CommandReply::failure("cannot start: " + *why);
   ActiveJob j;
   j.job = job;
   j.seed = seed;
   j.lb_steps = sim::lower_bound_steps(config_.cell, job);
-  j.g = GPhase::kReturning;
   j.generation = ++job_generation_;
+  for (std::size_t i = 0; i < j.start.plates.size(); ++i)
+    j.start.plates[i] = i < job.size() ? sim::PlateStatus::kPending : sim::PlateStatus::kDone;
+  j.plates = j.start.plates;
   job_ = std::move(j);
-  choose_controller_for_job();
-  run_lookahead(true);
+  job_->start = start_state();
   std::int64_t id = 0;
-  if (auto ec = record_.create_job(job, seed, job_->lb_steps, job_->predicted_steps, controller_->name(), id)) {
+  if (auto ec = record_.create_job(job, seed, job_->lb_steps, 0, controller_->name(), id)) {
     job_.reset();
     return CommandReply::failure("cannot record the job: " + ec.message());
   }
   job_->id = id;
-  controller_->reset(config_.cell, job_->job, live_state());
+  // The plan starts when the start prediction is in (off this thread); its steps are the job's.
+  job_->planning_since = Clock::now();
+  request_lookahead(true);
   mode_ = Mode::kRunning;
   (void)record_.add_event(id, "job.start", -1, job.to_json().dump());
-  spdlog::info("job {}: {} plates, LB {} steps, predicted {} steps, controller {}", id, job.size(), job_->lb_steps,
-               job_->predicted_steps, controller_->name());
-  emit({{"event", "job.start"}, {"job", id}, {"plates", job.size()}, {"predicted_steps", job_->predicted_steps}});
-  return CommandReply::success({{"job", id},
-                                {"plates", job.size()},
-                                {"lb_steps", job_->lb_steps},
-                                {"predicted_steps", job_->predicted_steps},
-                                {"controller", controller_->name()}});
+  spdlog::info("job {}: {} plates, LB {} steps, controller {}", id, job.size(), job_->lb_steps, controller_->name());
+  emit({{"event", "job.start"}, {"job", id}, {"plates", job.size()}});
+  return CommandReply::success(
+      {{"job", id}, {"plates", job.size()}, {"lb_steps", job_->lb_steps}, {"controller", controller_->name()}});
+}
+
+std::optional<std::string> Cell::not_ready_reason() const {
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    const std::string& name = config_.stations[i].name;
+    if (!links_[i]->up()) return "the link to " + name + " is down";
+    if (!seen_[i]) return name + " has not been read yet";
+    if (live_[i].state == p::StationState::kFault)
+      return name + " is in FAULT (" + std::string(p::to_string(live_[i].fault)) + ")";
+  }
+  return std::nullopt;
 }
 
 CommandReply Cell::pause() {
@@ -630,10 +631,21 @@ CommandReply Cell::resume() {
   if (mode_ == Mode::kFault) return CommandReply::failure("a fault is latched: reset first");
   if (mode_ == Mode::kRunning) return CommandReply::failure("already running");
   if (mode_ == Mode::kIdle) return CommandReply::failure("no paused job");
+  if (auto why = not_ready_reason()) return CommandReply::failure("cannot resume: " + *why);
   mode_ = Mode::kRunning;
   set_operational_all();
   if (job_) {
-    controller_->reset(config_.cell, job_->job, live_state());
+    // The stations stopped where they were: the plan is re-based on them at the next step. A job
+    // found in the record after a restart starts its plan from where the robots are.
+    if (job_->cycle) {
+      job_->resync = true;
+    } else {
+      job_->start = start_state();
+      job_->planning_since = Clock::now();
+      request_lookahead(true);
+    }
+    job_->lost_steps = 0;
+    job_->last_event_step = job_->step;
     (void)record_.add_event(job_->id, "job.resume", -1, "");
     emit({{"event", "job.resume"}, {"job", job_->id}});
   }
@@ -648,13 +660,16 @@ CommandReply Cell::estop(const std::string& reason) {
 CommandReply Cell::reset() {
   if (mode_ != Mode::kFault) return CommandReply::failure("no fault latched");
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    if (!links_[i]->up()) return CommandReply::failure("cannot reset: the link to " + config_.stations[i].name + " is down");
+  }
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
     if (live_[i].state == p::StationState::kFault)
       links_[i]->call(p::ResetFaultRequest{}, [](std::error_code, p::TransitionReply) {});
   }
   if (auto ec = record_.clear_faults()) spdlog::error("cannot record the reset: {}", ec.message());
   (void)record_.add_event(job_ ? job_->id : 0, "fault.reset", -1, fault_.dump());
   fault_ = nullptr;
-  // A job stays paused until resume; an idle cell is enabled again at once.
+  // A job stays paused until resume; an idle cell is enabled again at once (it has nothing to move).
   mode_ = job_ ? Mode::kPaused : Mode::kIdle;
   if (mode_ == Mode::kIdle) set_operational_all();
   emit({{"event", "fault.reset"}});
@@ -706,34 +721,21 @@ void Cell::on_link_up(std::size_t i, const p::StateReply& st) {
   // A station whose clock went back was restarted: a program it was running is lost, not done.
   const bool restarted = seen_[i] && st.station_time_us < live_[i].station_time_us;
   live_[i] = st;
-  if (restarted && job_) forget_lost_programs(i);
+  seen_[i] = true;
+  if (restarted && job_ && job_->cycle) {
+    job_->resync = true;
+    spdlog::warn("job {}: station {} restarted; its program is run again on resume", job_->id,
+                 config_.stations[i].name);
+  }
   if (st.state == p::StationState::kFault && mode_ != Mode::kFault)
     latch_fault("station_fault", config_.stations[i].name + ": " + std::string(p::to_string(st.fault)));
-  if ((mode_ == Mode::kIdle || mode_ == Mode::kRunning) && st.state == p::StationState::kSafe) {
+  // Only an idle cell enables a station that comes back: a job never restarts by itself.
+  if (mode_ == Mode::kIdle && st.state == p::StationState::kSafe) {
     op_requested_[i] = true;
     links_[i]->call(p::SetStateRequest{p::StationState::kOperational},
                     [this, i](std::error_code, p::TransitionReply) { op_requested_[i] = false; });
   }
   emit({{"event", "link.up"}, {"station", config_.stations[i].name}});
-}
-
-void Cell::forget_lost_programs(std::size_t i) {
-  ActiveJob& j = *job_;
-  const bool coop = j.g == GPhase::kSnapping || j.g == GPhase::kCooperating;
-  bool lost = false;
-  if (i == sim::kGripper && (j.g_slot == Slot::kSent || j.g_slot == Slot::kRunning)) {
-    j.g_slot = Slot::kIdle;  // grip again at home, or rivet again at the plate
-    lost = true;
-  }
-  if (coop && static_cast<int>(i) == j.coop_welder && (j.w_slot == Slot::kSent || j.w_slot == Slot::kRunning)) {
-    j.w_slot = Slot::kIdle;
-    lost = true;
-  }
-  if (lost && j.g == GPhase::kCooperating) j.g = GPhase::kSnapping;  // meet at the plate and start again
-  if (lost) {
-    j.generation = ++job_generation_;  // replies of the lost programs are stale
-    spdlog::warn("job {}: station {} restarted; its program is run again", j.id, config_.stations[i].name);
-  }
 }
 
 void Cell::on_link_down(std::size_t i, std::error_code ec) {
@@ -777,9 +779,15 @@ json Cell::status() const {
   json robots = json::array();
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
     const auto& st = live_[i];
+    if (!links_[i]->up()) {
+      // No stale position: what is not read is not known.
+      robots.push_back({{"name", config_.stations[i].name}, {"link", "down"}, {"state", "unknown"}, {"y", nullptr},
+                        {"target_y", nullptr}, {"program", nullptr}, {"joints", nullptr}});
+      continue;
+    }
     robots.push_back({{"name", config_.stations[i].name},
-                      {"link", links_[i]->up() ? "up" : "down"},
-                      {"state", seen_[i] || links_[i]->up() ? std::string(p::to_string(st.state)) : "unknown"},
+                      {"link", "up"},
+                      {"state", seen_[i] ? std::string(p::to_string(st.state)) : "unknown"},
                       {"y", st.base_y},
                       {"target_y", st.target_y},
                       {"program", std::string(p::to_string(st.program))},
@@ -799,18 +807,17 @@ json Cell::status() const {
               {"step", percentiles(step_latency_us_)}}}};
   if (job_) {
     const ActiveJob& a = *job_;
-    int in_progress = a.coop_plate >= 0 ? 1 : 0;
+    const int in_progress = a.in_progress_plate >= 0 ? 1 : 0;
     const double step_s = config_.cell.dt;
-    const int remaining = std::max(0, a.eta_makespan_steps - a.step);
-    const sim::CellState live = live_state();  // the cooperation's plate counts as in progress
+    const int remaining = std::max(0, a.eta_makespan_steps - (a.cycle ? a.cycle->plan_step() : 0));
+    const sim::CellState& plan = a.cycle ? a.cycle->state() : a.start;
     json plates = json::array();
     for (std::size_t p = 0; p < a.job.size(); ++p) {
-      const sim::PlateStatus ps = live.plates[p];
-      plates.push_back({{"y", a.job[p].y},
-                        {"side", a.job[p].side},
-                        {"status", ps == sim::PlateStatus::kDone         ? "done"
-                                   : ps == sim::PlateStatus::kInProgress ? "in_progress"
-                                                                         : "pending"}});
+      const sim::PlateStatus ps = a.plates[p];  // as the stations confirmed them, not the plan's
+      const char* status = ps == sim::PlateStatus::kDone         ? "done"
+                           : ps == sim::PlateStatus::kInProgress ? "in_progress"
+                                                                 : "pending";
+      plates.push_back({{"y", a.job[p].y}, {"side", a.job[p].side}, {"status", status}});
     }
     j["job"] = {{"id", a.id},
                 {"plates_total", a.job.size()},
@@ -818,11 +825,13 @@ json Cell::status() const {
                 {"plates_in_progress", in_progress},
                 {"plates_pending", static_cast<int>(a.job.size()) - a.plates_done - in_progress},
                 {"step", a.step},
+                {"plan_step", a.cycle ? a.cycle->plan_step() : 0},
+                {"planning", !a.cycle.has_value()},
                 {"lb_steps", a.lb_steps},
                 {"predicted_steps", a.predicted_steps},
                 {"eta_makespan_steps", a.eta_makespan_steps},
                 {"eta_s", remaining * step_s / config_.time_scale},
-                {"gripper_phase", to_string_phase(live.gripper_phase)},
+                {"gripper_phase", to_string_phase(plan.gripper_phase)},
                 {"plates", plates}};
   } else {
     j["job"] = nullptr;
@@ -858,6 +867,9 @@ json Cell::metrics() const {
           {"faults_latched", faults_latched_},
           {"faults_by_kind", faults},
           {"lookaheads", lookaheads_},
+          {"held_steps", held_steps_},
+          {"plan_waits", plan_waits_},
+          {"fallbacks", fallbacks_},
           {"links", links},
           {"latency",
              {{"read_five", percentiles(read_latency_us_)},

@@ -43,6 +43,8 @@ void StationConfig::validate() const {
   if (!std::isfinite(vmax) || !(vmax > 0.0)) bad("vmax", "must be > 0, got " + std::to_string(vmax));
   if (!std::isfinite(step_dt) || !(step_dt > 0.0))
     bad("step_dt", "must be > 0, got " + std::to_string(step_dt));
+  if (!std::isfinite(in_position_window) || in_position_window < 0.0 || in_position_window > 1.0)
+    bad("in_position_window", "must be in [0, 1] m, got " + std::to_string(in_position_window));
   if (grip_steps == 0) bad("grip_steps", "must be >= 1");
   if (rivet_steps == 0) bad("rivet_steps", "must be >= 1");
   if (weld_steps == 0) bad("weld_steps", "must be >= 1");

@@ -38,6 +38,8 @@ std::error_code StationModel::motion_allowed() const noexcept {
 void StationModel::hold_base() noexcept {
   target_y_ = y_;
   v_ = 0.0;
+  waiting_program_ = ProgramKind::kNone;  // nothing queued survives a stop
+  buffered_move_ = false;
 }
 
 std::error_code StationModel::request_state(StationState target) noexcept {
@@ -59,7 +61,13 @@ std::error_code StationModel::move_base(double target_y, double speed) noexcept 
     return ExceptionCode::kOutOfRange;
   }
   if (!std::isfinite(speed) || !(speed > 0.0)) return ExceptionCode::kOutOfRange;
-  if (program_ != ProgramKind::kNone) return ExceptionCode::kBusy;
+  if (waiting_program_ != ProgramKind::kNone) return ExceptionCode::kBusy;
+  if (program_ != ProgramKind::kNone) {
+    buffered_move_ = true;
+    buffered_target_ = target_y;
+    buffered_speed_ = std::min(speed, config_.vmax);
+    return {};
+  }
   target_y_ = target_y;
   speed_ = std::min(speed, config_.vmax);
   return {};
@@ -90,13 +98,24 @@ std::error_code StationModel::run_program(ProgramKind program, std::uint32_t pla
   const bool fits = (gripper && (program == ProgramKind::kGrip || program == ProgramKind::kRivet)) ||
                     (!gripper && program == ProgramKind::kWeld);
   if (!fits) return ExceptionCode::kBadPayload;
-  if (program_ != ProgramKind::kNone || base_moving()) return ExceptionCode::kBusy;
+  if (program_ != ProgramKind::kNone || buffered_move_) return ExceptionCode::kBusy;
+  if (base_moving() && std::abs(target_y_ - y_) > config_.in_position_window + kArrivalEpsilon) {
+    waiting_program_ = program;
+    waiting_plate_id_ = plate_id;
+    return {};
+  }
+  waiting_program_ = ProgramKind::kNone;
+  begin_program(program, plate_id);
+  return {};
+}
+
+void StationModel::begin_program(ProgramKind program, std::uint32_t plate_id) noexcept {
+  y_ = target_y_;  // inside the in-position window: the base finishes positioning as the arm starts
   program_ = program;
   plate_id_ = plate_id;
   program_step_ = 0;
   trajectory_ = ArmTrajectory(program, program_steps(program));
   v_ = 0.0;
-  return {};
 }
 
 std::error_code StationModel::reset_fault() noexcept {
@@ -134,6 +153,11 @@ void StationModel::step() noexcept {
       program_ = ProgramKind::kNone;
       plate_id_ = 0;
       program_step_ = 0;
+      if (buffered_move_) {
+        buffered_move_ = false;
+        target_y_ = buffered_target_;
+        speed_ = buffered_speed_;
+      }
     }
     return;
   }
@@ -150,6 +174,12 @@ void StationModel::step() noexcept {
     const double dir = remaining > 0.0 ? 1.0 : -1.0;
     y_ = std::clamp(y_ + dir * reach, config_.track_min, config_.track_max);
     v_ = dir * speed_;
+  }
+  if (waiting_program_ != ProgramKind::kNone &&
+      std::abs(target_y_ - y_) <= config_.in_position_window + kArrivalEpsilon) {
+    const ProgramKind program = waiting_program_;
+    waiting_program_ = ProgramKind::kNone;
+    begin_program(program, waiting_plate_id_);
   }
 }
 

@@ -1,6 +1,7 @@
 #pragma once
-/// @file The cell: the five station links, the control loop, the safety checks, the job's production
-/// cycle and its record. Everything runs on one io_context thread, which owns all of this state.
+/// @file The cell: the five station links, the control loop, the safety checks, and the job, whose
+/// plan (ProductionCycle, sim's Environment) the stations follow, and its record. Everything runs on
+/// one io_context thread, which owns all of this state; the lookahead runs on its own worker.
 
 #include "hbeam/daemon/station_link.hpp"  // first: Asio headers
 
@@ -15,6 +16,8 @@
 #include <vector>
 
 #include "hbeam/daemon/daemon_config.hpp"
+#include "hbeam/daemon/lookahead_worker.hpp"
+#include "hbeam/daemon/production_cycle.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/prometheus.hpp"
 #include "hbeam/policy/model_file.hpp"
@@ -34,14 +37,6 @@ struct CommandReply {
   }
   /// A refusal.
   [[nodiscard]] static CommandReply failure(std::string e) { return {false, nullptr, std::move(e)}; }
-};
-
-/// A prediction of the rest of a job from a state, made in the embedded environment.
-struct Prediction {
-  bool success = false;    ///< the job finishes without collision or timeout
-  bool collision = false;  ///< a collision was predicted
-  bool timeout = false;    ///< the step limit was predicted to pass
-  int makespan_steps = 0;  ///< predicted makespan (absolute job steps)
 };
 
 /// The cell. Use it only from its io_context's thread.
@@ -71,11 +66,13 @@ class Cell {
   [[nodiscard]] CommandReply start_job(const sim::Job& job, std::optional<std::uint64_t> seed);
   /// Pauses a running job: motion stops, stations SAFE.
   [[nodiscard]] CommandReply pause();
-  /// Resumes a paused job (also after reset), or re-enables an idle cell after reset.
+  /// Resumes a paused job (also after reset and after a restart). Refused while a link is down or a
+  /// station is not ready.
   [[nodiscard]] CommandReply resume();
   /// Emergency stop: stop to every station and a latched fault.
   [[nodiscard]] CommandReply estop(const std::string& reason);
-  /// Clears a latched fault (stations' faults too); the job stays paused until resume.
+  /// Clears a latched fault (stations' faults too); the job stays paused until resume. Refused while a
+  /// link is down.
   [[nodiscard]] CommandReply reset();
 
   /// The status object: mode, fault, job progress and ETA (with each plate's y, side and status), robots,
@@ -120,24 +117,26 @@ class Cell {
   [[nodiscard]] std::uint64_t loop_steps() const noexcept { return loop_steps_; }
 
  private:
-  enum class GPhase { kGripping, kCarrying, kSnapping, kCooperating, kReturning, kFinalReturn, kDone };
-  enum class Slot { kIdle, kSent, kRunning, kDone };
+  /// Which scheduler the configuration asks for.
+  enum class ControllerKind { kFixed, kLowestFirst, kPlanner, kModel };
   struct ActiveJob {
     std::int64_t id = 0;
     sim::Job job;
     std::optional<std::uint64_t> seed;
-    std::array<sim::PlateStatus, sim::kMaxPlates> plates{};
+    sim::CellState start;                   // the plan's first state
+    std::optional<ProductionCycle> cycle;   // made once the start prediction is in
+    std::array<sim::PlateStatus, sim::kMaxPlates> plates{};  // as the stations confirmed them
     int plates_done = 0;
-    int step = 0;
-    GPhase g = GPhase::kReturning;
-    Slot g_slot = Slot::kIdle;
-    Slot w_slot = Slot::kIdle;
-    int coop_plate = -1;
-    int coop_welder = -1;
-    std::uint32_t grips = 0;
+    int in_progress_plate = -1;             // a plate started and not yet done (confirmed), or -1
+    int step = 0;                           // control steps of this job (cell time)
     int lb_steps = 0;
-    int predicted_steps = 0;     // at start
-    int eta_makespan_steps = 0;  // latest lookahead
+    int predicted_steps = 0;                // at start
+    int eta_makespan_steps = 0;             // latest lookahead
+    int next_event_predicted = -1;          // plan step the latest lookahead expects a plate event by
+    int last_event_step = 0;                // job step of the last confirmed plate event
+    int lost_steps = 0;                     // consecutive steps a station matched no plan state
+    bool resync = false;                    // re-base the plan on the stations at the next step
+    std::chrono::steady_clock::time_point planning_since{};
     std::uint64_t generation = 0;
   };
 
@@ -145,24 +144,25 @@ class Cell {
   void schedule_tick();
   void on_reads_done();
   void advance_job();
-  void complete_plate();
+  void begin_plan(const Prediction& prediction);
+  void on_event(const CycleEvent& event);
+  void supervise(const CycleStep& step);
+  void fall_back(const std::string& reason);
   void finish_job(bool success);
-  void dispatch(const std::array<std::optional<double>, sim::kAgentCount>& targets,
-                const std::array<bool, sim::kAgentCount>& decided);
-  void start_program(std::size_t agent, protocol::ProgramKind kind, std::uint32_t plate_id, bool gripper_slot);
+  void dispatch(const std::array<StationIntent, sim::kAgentCount>& intents);
+  void start_program(std::size_t agent, protocol::ProgramKind kind, std::uint32_t plate_id);
   void latch_fault(const std::string& code, const std::string& message);
   void stop_all(bool to_safe);
   void set_operational_all();
   void on_link_up(std::size_t i, const protocol::StateReply& st);
   void on_link_down(std::size_t i, std::error_code ec);
-  void forget_lost_programs(std::size_t i);
   void emit(nlohmann::json event);
-  void choose_controller_for_job();
-  void run_lookahead(bool at_start);
-  [[nodiscard]] Prediction predict(sim::Controller& controller, const sim::CellState& state) const;
-  [[nodiscard]] sim::CellState live_state() const;
-  [[nodiscard]] bool at_rest(std::size_t agent, double y) const noexcept;
-  [[nodiscard]] std::unique_ptr<sim::Controller> make_controller(bool learned) const;
+  void request_lookahead(bool at_start);
+  void on_lookahead(const LookaheadResult& result);
+  [[nodiscard]] std::optional<std::string> not_ready_reason() const;
+  [[nodiscard]] sim::CellState start_state() const;
+  [[nodiscard]] std::array<StationView, sim::kAgentCount> station_views() const noexcept;
+  [[nodiscard]] std::unique_ptr<sim::Controller> make_controller(ControllerKind kind) const;
 
   boost::asio::io_context& io_;
   DaemonConfig config_;
@@ -171,9 +171,12 @@ class Cell {
   boost::asio::steady_timer timer_;
   std::chrono::steady_clock::time_point next_tick_{};
   std::optional<policy::Model> model_;  // the learned model, when loadable
-  std::unique_ptr<sim::Controller> controller_;
-  bool use_learned_ = false;
+  ControllerKind primary_kind_ = ControllerKind::kPlanner;  // what the configuration asks for
+  std::unique_ptr<sim::Controller> controller_;  // deciding the cell now (the primary or the planner)
+  bool on_fallback_ = false;
   std::string fallback_reason_;
+  std::unique_ptr<LookaheadWorker> lookahead_;
+  std::uint64_t lookahead_tag_ = 0;
 
   Mode mode_ = Mode::kIdle;
   Mode mode_before_fault_ = Mode::kIdle;
@@ -186,6 +189,7 @@ class Cell {
   std::array<bool, sim::kAgentCount> read_ok_{};
   std::array<bool, sim::kAgentCount> seen_{};
   std::array<bool, sim::kAgentCount> op_requested_{};
+  std::array<bool, sim::kAgentCount> read_pending_{};
   bool step_in_flight_ = false;
   int pending_reads_ = 0;
   std::chrono::steady_clock::time_point read_started_{};
@@ -205,6 +209,9 @@ class Cell {
   std::uint64_t jobs_completed_ = 0;
   std::uint64_t faults_latched_ = 0;
   std::uint64_t lookaheads_ = 0;
+  std::uint64_t held_steps_ = 0;       // steps the policy's agents waited for a trailing station
+  std::uint64_t plan_waits_ = 0;       // steps the plan waited for a station that matched none of its states
+  std::uint64_t fallbacks_ = 0;
   std::vector<std::uint32_t> read_latency_us_;    // ring
   std::vector<std::uint32_t> decide_latency_us_;  // ring
   std::size_t read_latency_next_ = 0;

@@ -20,6 +20,9 @@ struct StationConfig {
   std::uint16_t grip_steps = 10;                                 ///< duration of the grip program, steps
   std::uint16_t rivet_steps = 20;                                ///< duration of the rivet program, steps
   std::uint16_t weld_steps = 20;                                 ///< duration of the weld program, steps
+  /// In-position window, m: a program asked for while the base closes in on its target starts once the
+  /// base is this near it, and the base finishes positioning as it starts (the cell's arrival rule).
+  double in_position_window = 0.1;
   std::chrono::milliseconds watchdog{300};  ///< silence from the master that drops OPERATIONAL to SAFE
   double time_scale = 1.0;                  ///< station seconds per wall second (server only; 1 = real time)
 

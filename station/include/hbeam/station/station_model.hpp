@@ -21,8 +21,14 @@ namespace hbeam::station {
 ///
 /// One step does, in order: count the step; trip the watchdog (OPERATIONAL -> SAFE, base stopped)
 /// once no master frame came for `watchdog` (rounded up to whole steps); if not OPERATIONAL hold
-/// everything; else advance a running program by one step (the base is locked) or move the base
-/// towards its target by at most speed * step_dt, landing exactly on the target.
+/// everything; else advance a running program by one step (the base is locked; a move buffered
+/// during it becomes the base's target in the step the program ends) or move the base towards its
+/// target by at most speed * step_dt, landing exactly on the target, and start a program waiting for
+/// the base once it is inside the in-position window (the base lands on its target as it starts).
+///
+/// Motion queue, as PLCopen's buffered mode: a move asked for while a program runs is buffered (the
+/// last one wins) and a program asked for while the base closes in on its target waits for it, so a
+/// master can send the next command one step early. stop(), SAFE and FAULT drop both.
 class StationModel {
  public:
   /// Validates config (throws std::invalid_argument naming the field) and powers on: INIT, at home.
@@ -35,13 +41,16 @@ class StationModel {
   [[nodiscard]] std::error_code request_state(protocol::StationState target) noexcept;
   /// Commands the base to target_y at speed (capped at vmax). Checks, in order: state (kFaultActive,
   /// kWrongState), target inside [track_min, track_max] and speed > 0 (kOutOfRange, never clamped),
-  /// program running (kBusy). A move while the base moves retargets it.
+  /// a program waiting for the base (kBusy). A move while the base moves retargets it; a move while a
+  /// program runs is buffered until it ends.
   [[nodiscard]] std::error_code move_base(double target_y, double speed) noexcept;
   /// Halts the base where it is; allowed in every state; does not abort a teach program.
   [[nodiscard]] std::error_code stop() noexcept;
   /// Starts a teach program. Checks, in order: state (kFaultActive, kWrongState), role (grip and
-  /// rivet need the gripper, weld a welder, kNone is invalid: kBadPayload), a program running or the
-  /// base moving (kBusy). The program lasts grip_steps / rivet_steps / weld_steps steps.
+  /// rivet need the gripper, weld a welder, kNone is invalid: kBadPayload), a program running or a
+  /// move buffered (kBusy). The program lasts grip_steps / rivet_steps / weld_steps steps. While the
+  /// base moves it starts once the base is inside the in-position window of its target (at once when
+  /// it already is), the base landing on the target; a second request while it waits replaces it.
   [[nodiscard]] std::error_code run_program(protocol::ProgramKind program, std::uint32_t plate_id) noexcept;
   /// Clears a latched fault: FAULT -> SAFE; kWrongState in any other state.
   [[nodiscard]] std::error_code reset_fault() noexcept;
@@ -76,6 +85,10 @@ class StationModel {
   [[nodiscard]] protocol::ProgramKind program() const noexcept { return program_; }
   /// Steps of the program done.
   [[nodiscard]] std::uint16_t program_step() const noexcept { return program_step_; }
+  /// True while a program waits for the base to come into position.
+  [[nodiscard]] bool program_waiting() const noexcept { return waiting_program_ != protocol::ProgramKind::kNone; }
+  /// True while a move is buffered behind the running program.
+  [[nodiscard]] bool move_buffered() const noexcept { return buffered_move_; }
   /// Plate of the running program (0 if none).
   [[nodiscard]] std::uint32_t plate_id() const noexcept { return plate_id_; }
   /// Duration of a program on this station in steps (0 for kNone).
@@ -98,6 +111,7 @@ class StationModel {
 
  private:
   void hold_base() noexcept;
+  void begin_program(protocol::ProgramKind program, std::uint32_t plate_id) noexcept;
   [[nodiscard]] std::error_code motion_allowed() const noexcept;
 
   StationConfig config_;
@@ -112,6 +126,11 @@ class StationModel {
   protocol::ProgramKind program_ = protocol::ProgramKind::kNone;
   std::uint32_t plate_id_ = 0;
   std::uint16_t program_step_ = 0;
+  protocol::ProgramKind waiting_program_ = protocol::ProgramKind::kNone;  // starts in position
+  std::uint32_t waiting_plate_id_ = 0;
+  bool buffered_move_ = false;  // a move to start when the program ends
+  double buffered_target_ = 0.0;
+  double buffered_speed_ = 0.0;
   ArmTrajectory trajectory_;
   std::uint64_t steps_ = 0;
   std::uint64_t last_frame_step_ = 0;

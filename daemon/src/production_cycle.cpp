@@ -1,0 +1,178 @@
+#include "hbeam/daemon/production_cycle.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "hbeam/sim/cell_rules.hpp"
+
+namespace hbeam::daemon {
+
+namespace p = hbeam::protocol;
+
+namespace {
+
+// Positions are sent as doubles and a station lands exactly on its target, so a followed plan
+// matches to rounding.
+constexpr double kSamePosition = 1e-6;
+
+}  // namespace
+
+ProductionCycle::ProductionCycle(const sim::CellParams& params, const sim::Job& job, const sim::CellState& start)
+    : params_(params), env_(params) {
+  env_.restore(job, start);
+  history_.fill(env_.state());
+  oldest_ = env_.state().step;
+}
+
+std::pair<p::ProgramKind, int> ProductionCycle::expected_program(const sim::CellParams&, const sim::CellState& s,
+                                                                 std::size_t agent) noexcept {
+  if (agent == sim::kGripper) {
+    if (s.gripper_phase == sim::GripperPhase::kGripping) return {p::ProgramKind::kGrip, s.phase_steps};
+    if (s.gripper_phase == sim::GripperPhase::kCooperating) return {p::ProgramKind::kRivet, s.phase_steps};
+    return {p::ProgramKind::kNone, 0};
+  }
+  if (s.gripper_phase == sim::GripperPhase::kCooperating && s.coop_welder == static_cast<int>(agent))
+    return {p::ProgramKind::kWeld, s.phase_steps};
+  return {p::ProgramKind::kNone, 0};
+}
+
+bool ProductionCycle::matches(const sim::CellState& s, std::size_t agent, const StationView& v) const noexcept {
+  const auto [kind, steps] = expected_program(params_, s, agent);
+  const bool exact = std::abs(v.y - s.y[agent]) <= kSamePosition;
+  if (kind != p::ProgramKind::kNone && steps >= 1)
+    return v.program == kind && v.program_step == steps && exact;
+  // At the plan's position, or inside its arrival window and closing in (the snap is the station's:
+  // a program that follows an arrival starts in the window and lands the base on the target).
+  if (v.program == p::ProgramKind::kNone)
+    return exact || (v.target_y == s.y[agent] && sim::has_arrived(params_, v.y, s.y[agent]));
+  // A program started on arrival and not yet stepped.
+  return kind != p::ProgramKind::kNone && v.program == kind && v.program_step == 0 && exact;
+}
+
+void ProductionCycle::queue_events(const sim::CellState& before, const sim::CellState& after) noexcept {
+  auto push = [&](CycleEvent::Kind kind, int plate, int welder) {
+    if (pending_count_ < pending_.size()) pending_[pending_count_++] = {kind, plate, welder, after.step};
+  };
+  for (std::size_t i = 0; i < env_.job().size(); ++i) {
+    const int plate = static_cast<int>(i);
+    if (before.plates[i] == sim::PlateStatus::kPending && after.plates[i] != sim::PlateStatus::kPending)
+      push(CycleEvent::Kind::kPlateStart, plate, after.coop_plate == plate ? after.coop_welder : before.coop_welder);
+    if (before.plates[i] != sim::PlateStatus::kDone && after.plates[i] == sim::PlateStatus::kDone)
+      push(CycleEvent::Kind::kPlateDone, plate, before.coop_plate == plate ? before.coop_welder : after.coop_welder);
+  }
+}
+
+void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCount>& live, bool new_step,
+                                   CycleStep& out) const noexcept {
+  const sim::CellState& s = env_.state();
+  for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+    StationIntent& intent = out.intents[a];
+    const auto [kind, steps] = expected_program(params_, s, a);
+    if (kind != p::ProgramKind::kNone && steps >= 1) {
+      // A program is sent once, in the plan step it starts; again while the plan waits at that step
+      // and the station shows none (a lost request; a second one while it runs is refused as busy).
+      if (steps == 1 && (new_step || live[a].program == p::ProgramKind::kNone)) {
+        intent.program = kind;
+        intent.plate_id = kind == p::ProgramKind::kGrip ? static_cast<std::uint32_t>(s.plates_done + 1)
+                                                        : static_cast<std::uint32_t>(s.coop_plate + 1);
+      }
+      continue;
+    }
+    if (live[a].target_y != s.y[a]) intent.move_to = s.y[a];
+  }
+}
+
+CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>& live,
+                                sim::Controller& controller) noexcept {
+  CycleStep out;
+  const int k = env_.state().step;
+  // Where each station is along the plan: the newest recent plan state it matches.
+  int confirmed = k;
+  for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+    int found = -1;
+    for (int m = k; m >= oldest_ && m > k - static_cast<int>(kHistory); --m) {
+      if (matches(history_[static_cast<std::size_t>(m) % kHistory], a, live[a])) {
+        found = m;
+        break;
+      }
+    }
+    if (found < 0) {
+      if (out.lost_agent < 0) out.lost_agent = static_cast<int>(a);
+      confirmed = -1;
+    } else {
+      confirmed = std::min(confirmed, found);
+    }
+  }
+  out.lag = confirmed < 0 ? k - oldest_ : k - confirmed;
+
+  // Events the stations have all reached, in plan order.
+  std::size_t released = 0;
+  while (confirmed >= 0 && released < pending_count_ && pending_[released].plan_step <= confirmed &&
+         out.event_count < out.events.size()) {
+    out.events[out.event_count++] = pending_[released++];
+  }
+  std::move(pending_.begin() + static_cast<std::ptrdiff_t>(released),
+            pending_.begin() + static_cast<std::ptrdiff_t>(pending_count_), pending_.begin());
+  pending_count_ -= released;
+
+  if (env_.done()) {
+    const sim::CellState& s = env_.state();
+    if (!finished_ && confirmed == k && pending_count_ == 0 && !s.collided && !s.timed_out &&
+        out.event_count < out.events.size()) {
+      finished_ = true;
+      out.events[out.event_count++] = {CycleEvent::Kind::kJobDone, -1, -1, k};
+    }
+    plan_intents(live, false, out);
+    return out;
+  }
+  if (out.lost_agent >= 0) {
+    plan_intents(live, false, out);  // the plan waits, re-sending what the stations should be doing
+    return out;
+  }
+
+  // Time flows in the plan as on the cell (a running program does not wait): a station that trails
+  // is waited for by a step in which the policy's agents hold still.
+  const sim::CellState before = env_.state();
+  sim::Actions actions{};
+  out.held = out.lag >= kMaxLag;
+  if (!out.held) controller.decide(params_, env_.job(), before, actions);
+  (void)sim::shield_actions(params_, env_.job(), before, actions);
+  (void)env_.step(actions);
+  if (env_.state().collided) {
+    // The plan's own collision check: the step is not taken and nothing moves.
+    env_.restore(env_.job(), before);
+    out.collision = true;
+    return out;
+  }
+  const sim::CellState& after = env_.state();
+  history_[static_cast<std::size_t>(after.step) % kHistory] = after;
+  oldest_ = std::max(oldest_, after.step - static_cast<int>(kHistory) + 1);
+  queue_events(before, after);
+  out.advanced = true;
+  plan_intents(live, true, out);
+  return out;
+}
+
+void ProductionCycle::resync(const std::array<StationView, sim::kAgentCount>& live) noexcept {
+  sim::CellState s = env_.state();
+  if (s.done) return;
+  for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+    // An agent in a timed phase keeps the plan's position (the plate, or home): it is sent there.
+    if (expected_program(params_, s, a).first == p::ProgramKind::kNone) s.y[a] = live[a].y;
+  }
+  // A program the plan is in: go on from where its station is; a lost one starts again.
+  const auto [kind, steps] = expected_program(params_, s, sim::kGripper);
+  if (kind != p::ProgramKind::kNone && steps >= 1) {
+    const StationView& g = live[sim::kGripper];
+    s.phase_steps = g.program == kind ? g.program_step : 0;
+  }
+  try {
+    env_.restore(env_.job(), s);
+  } catch (...) {
+    return;  // the job was valid when the cycle was made; nothing to re-base otherwise
+  }
+  history_.fill(env_.state());
+  oldest_ = env_.state().step;
+}
+
+}  // namespace hbeam::daemon
