@@ -19,3 +19,13 @@ hbeam_add_test(test_report
 add_dependencies(test_report hbeam-report hbeam-train)
 target_compile_definitions(test_report PRIVATE HBEAM_REPORT_PATH="$<TARGET_FILE:hbeam-report>"
                                                HBEAM_TRAIN_PATH="$<TARGET_FILE:hbeam-train>")
+
+# hbeam-report --live on one job and two schedulers, each through a real hbeamd child process; the
+# test reads the daemons' records (ProductionRecord) to check that the table's live figures are theirs.
+hbeam_add_test(test_report_live
+  SOURCES
+    report_live_test.cpp
+  LIBS hbeam_report_data hbeam::daemon)
+add_dependencies(test_report_live hbeam-report hbeamd)
+target_compile_definitions(test_report_live PRIVATE HBEAM_REPORT_PATH="$<TARGET_FILE:hbeam-report>"
+                                                    HBEAMD_PATH="$<TARGET_FILE:hbeamd>")
