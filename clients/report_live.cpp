@@ -117,6 +117,13 @@ std::string first_line(const fs::path& path) {
 
 std::string text_of(const json& j) { return j.is_string() ? j.get<std::string>() : j.dump(); }
 
+// A latched fault in words: "code: message" when it has both, else its JSON.
+std::string fault_text(const json& f) {
+  if (f.is_object() && f.contains("code") && f.contains("message"))
+    return text_of(f["code"]) + ": " + text_of(f["message"]);
+  return text_of(f);
+}
+
 /// One hbeamd child process and its status connection.
 struct Session {
   std::unique_ptr<ChildProcess> child;
@@ -244,6 +251,7 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
   std::string fallback;
   std::string ending;  // why the job did not end by itself
   std::string ending_note;
+  int last_step = 0;  // the job's step when last seen running
   while (true) {
     const auto r = session.client.request({{"cmd", "status"}}, kRequestDeadline);
     if (!r) {
@@ -254,11 +262,12 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
     const json st = r->value("result", json::object());
     if (st.value("state", "") == "fault") {
       ending = "fault";
-      ending_note = "latched: " + text_of(st.value("fault", json()));
+      ending_note = "after step " + std::to_string(last_step) + ", latched " + fault_text(st.value("fault", json()));
       break;
     }
     const json& active = st.contains("job") ? st["job"] : json();
     if (!active.is_object() || active.value("id", std::int64_t{0}) != id) break;
+    last_step = active.value("step", last_step);
     if (st.contains("controller")) seen.insert(text_of(st["controller"]));
     if (st.contains("controller_fallback")) fallback = text_of(st["controller_fallback"]);
     if (Clock::now() >= deadline) {
