@@ -34,9 +34,9 @@ constexpr const char* kUsage =
     "  job start --job FILE [--job-index K] [--wait]\n"
     "                                       start a job (generated, or from a job file as hbeam-eval reads)\n"
     "  job pause | job resume               pause the running job / resume it (also after reset)\n"
-    "  estop [REASON]                       stop all motion and latch a fault\n"
+    "  estop [REASON]                       stop all motion and latch a fault (needs no token)\n"
     "  reset                                clear a latched fault (the job stays paused until resume)\n"
-    "  history [--limit N]                  the newest jobs of the production record\n"
+    "  history [--limit N | --all]          the newest N jobs (default 20), or all, of the production record\n"
     "  metrics                              loop and link counters\n"
     "  --host H        daemon address (default 127.0.0.1)\n"
     "  --port P        status port (default 7400)\n"
@@ -60,7 +60,7 @@ struct Options {
   std::optional<std::uint64_t> seed;
   std::optional<std::string> job_file;
   std::size_t job_index = 0;
-  int limit = 20;
+  std::int64_t limit = 20;  // history: jobs wanted; 0 = all
   std::vector<std::string> words;  // the command and its positional arguments
 };
 
@@ -101,7 +101,9 @@ Options parse(int argc, char** argv) {
     } else if (a == "--job-index") {
       o.job_index = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--job-index", 0, 1'000'000));
     } else if (a == "--limit") {
-      o.limit = static_cast<int>(hbeam::cli::parse_whole(value(), "--limit", 1, 1000));
+      o.limit = static_cast<std::int64_t>(hbeam::cli::parse_whole(value(), "--limit", 1, 100'000'000));
+    } else if (a == "--all") {
+      o.limit = 0;
     } else if (a == "--help" || a == "-h") {
       std::cout << kUsage;
       std::exit(0);
@@ -366,6 +368,29 @@ void print_metrics(const json& m) {
   for (const auto& [k, v] : m["latency"].items()) std::printf("latency %-10s %s\n", k.c_str(), latency_line(v).c_str());
 }
 
+/// Pages through history (the daemon sends at most 100 jobs a line) until o.limit jobs or the end;
+/// returns one reply {"ok": true, "result": {"jobs": [...]}} holding them all, or an error reply.
+std::optional<json> fetch_history(Connection& c, const Options& o) {
+  constexpr std::int64_t kPage = 100;
+  json jobs = json::array();
+  json cursor = nullptr;
+  for (;;) {
+    const std::int64_t left = o.limit == 0 ? kPage : o.limit - static_cast<std::int64_t>(jobs.size());
+    json req = {{"cmd", "history"}, {"limit", std::min(kPage, left)}};
+    if (!cursor.is_null()) req["cursor"] = cursor;
+    auto r = c.request(req);
+    if (!r || !(*r)["ok"].get<bool>()) return r;
+    const json& result = (*r)["result"];
+    if (!result.is_object() || !result.contains("jobs") || !result["jobs"].is_array())
+      return json{{"ok", false}, {"error", "history reply without a jobs array"}};
+    for (const auto& j : result["jobs"]) jobs.push_back(j);
+    const bool more = result.contains("next_cursor") && result["next_cursor"].is_number_integer();
+    if (!more || result["jobs"].empty() || (o.limit > 0 && static_cast<std::int64_t>(jobs.size()) >= o.limit)) break;
+    cursor = result["next_cursor"];
+  }
+  return json{{"ok", true}, {"result", {{"jobs", std::move(jobs)}}}};
+}
+
 /// Polls status until the job ends; prints progress; returns the exit code.
 int wait_for_job(Connection& c, const Options& o, std::int64_t job_id) {
   const bool tty = ::isatty(::fileno(stdout)) != 0;
@@ -423,7 +448,6 @@ int run(const Options& o) {
   if (cmd == "status" || cmd == "metrics" || cmd == "history") {
     if (w.size() != 1) throw UsageError{cmd + " takes no arguments"};
     req = {{"cmd", cmd}};
-    if (cmd == "history") req["limit"] = o.limit;
     needs_token = false;
   } else if (cmd == "job") {
     if (w.size() != 2) throw UsageError{"job takes start, pause or resume"};
@@ -452,6 +476,7 @@ int run(const Options& o) {
     if (w.size() > 2) throw UsageError{"estop takes one REASON (quote it)"};
     req = {{"cmd", "estop"}};
     if (w.size() == 2) req["reason"] = w[1];
+    needs_token = false;  // a stop button: anyone who reaches the daemon may press it
   } else if (cmd == "reset") {
     if (w.size() != 1) throw UsageError{"reset takes no arguments"};
     req = {{"cmd", "reset"}};
@@ -474,7 +499,7 @@ int run(const Options& o) {
     std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
     return kExitNoDaemon;
   }
-  const auto reply = c.request(req);
+  const auto reply = cmd == "history" ? fetch_history(c, o) : c.request(req);
   if (!reply) {
     std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
     return kExitNoDaemon;

@@ -162,10 +162,10 @@ TEST_F(HbeamctlTest, ErrorsGiveNonZeroExits) {
   CtlRun r = hbeamctl(dir_, with({"reset"}));
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("no fault"), std::string::npos) << r.err;
-  // A wrong token.
+  // A wrong token (estop needs none, pause does).
   const std::string wrong = dir_.file("wrong.token");
   std::ofstream(wrong) << "not-the-token\n";
-  r = hbeamctl(dir_, {"--port", std::to_string(daemon_->status_port()), "--token-file", wrong, "estop"});
+  r = hbeamctl(dir_, {"--port", std::to_string(daemon_->status_port()), "--token-file", wrong, "job", "pause"});
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("token"), std::string::npos) << r.err;
   // A bad job: the daemon names the plate.

@@ -15,6 +15,7 @@ hbeam_add_test(test_daemon
     station_link_test.cpp
     fault_proxy.cpp fault_proxy_test.cpp fault_scenarios_test.cpp crash_loop_test.cpp
     log_registry_first.cpp
+    access_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)
 target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>")

@@ -144,7 +144,7 @@ TEST(DaemonIntegration, BadRequestsAreRefusedAndTheConnectionStaysUsable) {
   expect_error(R"({"cmd": "dance"})", "unknown command");
   expect_error(R"({"cmd": "job.start", "count": 3, "seed": 1})", "token");
   expect_error(R"({"cmd": "job.start", "count": 3, "seed": 1, "token": "wrong"})", "token");
-  expect_error(R"({"cmd": "estop", "token": 12})", "token");
+  expect_error(R"({"cmd": "job.resume", "token": 12})", "token");
   expect_error(std::string(5000, 'x'), "too long");
   const std::string tok = d->token();
   expect_error(json{{"cmd", "job.start"}, {"count", 0}, {"token", tok}}.dump(), "count");

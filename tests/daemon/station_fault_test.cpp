@@ -208,6 +208,7 @@ TEST(StationFault, WelderKilledWhileWeldingThenRestarted) { run_kill_scenario(fa
 
 TEST(StationFault, GripperKilledWhileRivetingThenRestarted) { run_kill_scenario(true); }
 
+// All but estop: a stop needs no token (access_test.cpp).
 TEST(StationFault, EveryCellChangingCommandNeedsTheToken) {
   TempDir dir;
   DaemonConfig cfg = base_config(dir);
@@ -221,7 +222,6 @@ TEST(StationFault, EveryCellChangingCommandNeedsTheToken) {
       {{"cmd", "job.start"}, {"plates", {{{"side", 0}, {"y", 2.0}}}}},
       {{"cmd", "job.pause"}},
       {{"cmd", "job.resume"}},
-      {{"cmd", "estop"}},
       {{"cmd", "reset"}},
   };
   const std::string tok = d->token();

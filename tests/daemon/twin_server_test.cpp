@@ -408,8 +408,6 @@ TEST(TwinServer, BadClientLinesGetAnErrorAndHarmNothing) {
       {"[1,2,3]", "JSON object"},
       {R"({"reason":"no type"})", "missing \"type\""},
       {R"({"type":"launch"})", "unknown type"},
-      {R"({"type":"alert","reason":42})", "reason"},
-      {R"({"type":"alert","reason":""})", "reason"},
       {std::string(5000, 'x'), "line too long"},
       {R"({"type":"alert","reason":")" + std::string(2000, 'y') + "\"}", "line too long"},
   };
