@@ -19,16 +19,15 @@
 #include <vector>
 
 #include "cli_args.hpp"
+#include "hbeam/daemon/emulated_stations.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/sim/job_generator.hpp"
-#include "hbeam/station/station_server.hpp"
 
 int bench_tick_main(int argc, char** argv);
 
 namespace {
 
 namespace asio = boost::asio;
-using asio::ip::tcp;
 
 constexpr const char* kTickUsage =
     "usage: hbeam-bench tick [--steps N] [--plates N] [--time-scale K] [--model FILE] [--json]\n"
@@ -113,26 +112,8 @@ int bench_tick_main(int argc, char** argv) {
   const std::filesystem::path dir(dir_template);
 
   // The five stations on their own io_context and thread, as separate machines would be.
-  asio::io_context station_io;
-  std::vector<std::unique_ptr<hbeam::station::StationServer>> stations;
-  std::array<tcp::endpoint, hbeam::sim::kAgentCount> endpoints;
-  for (std::size_t i = 0; i < hbeam::sim::kAgentCount; ++i) {
-    const auto& s = cfg.stations[i];
-    auto sc = hbeam::station::StationConfig::defaults(s.role, s.id);
-    sc.time_scale = cfg.time_scale;
-    sc.step_dt = cfg.cell.dt;
-    sc.grip_steps = static_cast<std::uint16_t>(cfg.cell.grip_steps);
-    sc.rivet_steps = static_cast<std::uint16_t>(cfg.cell.rivet_weld_steps);
-    sc.weld_steps = static_cast<std::uint16_t>(cfg.cell.rivet_weld_steps);
-    stations.push_back(std::make_unique<hbeam::station::StationServer>(
-        station_io, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), 0)));
-    endpoints[i] = stations.back()->local_endpoint();
-    stations.back()->start();
-  }
-  std::thread station_thread([&] {
-    auto guard = asio::make_work_guard(station_io);
-    station_io.run();
-  });
+  auto stations = std::make_unique<hbeam::daemon::EmulatedStations>(cfg);
+  const auto endpoints = stations->endpoints();
 
   std::vector<double> step_us, read_us, decide_us;
   step_us.reserve(o.steps);
@@ -188,10 +169,7 @@ int bench_tick_main(int argc, char** argv) {
   } catch (const std::exception& e) {
     error = e.what();
   }
-  for (auto& s : stations) s->stop();
-  station_io.stop();
-  station_thread.join();
-  stations.clear();
+  stations.reset();
   std::error_code ignored;
   std::filesystem::remove_all(dir, ignored);
 

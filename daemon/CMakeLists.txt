@@ -10,6 +10,7 @@ hbeam_add_module(daemon
     src/cell.cpp
     src/daemon.cpp
     src/daemon_config.cpp
+    src/emulated_stations.cpp
     src/line_framer.cpp
     src/production_record.cpp
     src/record_reader.cpp

@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/emulated_stations.hpp"
 #include "hbeam/daemon/health_check.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/record_reader.hpp"
@@ -40,18 +41,10 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   std::array<tcp::endpoint, sim::kAgentCount> endpoints;
   if (config_.emulate) {
     station_io_ = std::make_unique<asio::io_context>();
+    stations_ = make_emulated_stations(*station_io_, config_);
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-      const auto& s = config_.stations[i];
-      station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
-      sc.time_scale = config_.time_scale;
-      sc.step_dt = config_.cell.dt;
-      sc.grip_steps = static_cast<std::uint16_t>(config_.cell.grip_steps);
-      sc.rivet_steps = static_cast<std::uint16_t>(config_.cell.rivet_weld_steps);
-      sc.weld_steps = static_cast<std::uint16_t>(config_.cell.rivet_weld_steps);
-      stations_.push_back(std::make_unique<station::StationServer>(
-          *station_io_, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), 0)));
-      endpoints[i] = stations_.back()->local_endpoint();
-      spdlog::info("emulated station {} on 127.0.0.1:{}", s.name, endpoints[i].port());
+      endpoints[i] = stations_[i]->local_endpoint();
+      spdlog::info("emulated station {} on 127.0.0.1:{}", config_.stations[i].name, endpoints[i].port());
     }
   } else {
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {

@@ -21,6 +21,7 @@
 #include <unistd.h>
 
 #include "fault_proxy.hpp"
+#include "hbeam/daemon/emulated_stations.hpp"
 #include "hbeam/protocol/codes.hpp"
 #include "hbeam/station/station_server.hpp"
 #include "running_daemon.hpp"
@@ -48,50 +49,7 @@ constexpr auto kMove = static_cast<std::uint8_t>(protocol::FunctionCode::kMoveBa
 constexpr auto kRun = static_cast<std::uint8_t>(protocol::FunctionCode::kRunProgram);
 
 /// Five emulated stations on their own io_context and thread, like separate machines.
-class Stations {
- public:
-  explicit Stations(const DaemonConfig& c) {
-    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-      const auto& s = c.stations[i];
-      station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
-      sc.time_scale = c.time_scale;
-      sc.step_dt = c.cell.dt;
-      sc.grip_steps = static_cast<std::uint16_t>(c.cell.grip_steps);
-      sc.rivet_steps = static_cast<std::uint16_t>(c.cell.rivet_weld_steps);
-      sc.weld_steps = static_cast<std::uint16_t>(c.cell.rivet_weld_steps);
-      servers_.push_back(std::make_unique<station::StationServer>(
-          io_, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), 0)));
-      servers_.back()->start();
-    }
-    thread_ = std::thread([this] {
-      auto guard = asio::make_work_guard(io_);
-      io_.run();
-    });
-  }
-  ~Stations() {
-    for (auto& s : servers_) s->stop();
-    io_.stop();
-    if (thread_.joinable()) thread_.join();
-  }
-  Stations(const Stations&) = delete;
-  Stations& operator=(const Stations&) = delete;
-
-  [[nodiscard]] tcp::endpoint endpoint(std::size_t i) const { return servers_[i]->local_endpoint(); }
-  /// Times station i's watchdog dropped it to SAFE (read on the stations' thread).
-  [[nodiscard]] std::uint64_t watchdog_trips(std::size_t i) {
-    auto p = std::make_shared<std::promise<std::uint64_t>>();
-    auto f = p->get_future();
-    asio::post(io_, [this, i, p] { p->set_value(servers_[i]->model().watchdog_trips()); });
-    return f.wait_for(2s) == std::future_status::ready ? f.get() : 0;
-  }
-  /// Framing errors station i saw from its masters.
-  [[nodiscard]] std::uint64_t decode_errors(std::size_t i) const { return servers_[i]->decode_errors(); }
-
- private:
-  asio::io_context io_;
-  std::vector<std::unique_ptr<station::StationServer>> servers_;
-  std::thread thread_;
-};
+using Stations = EmulatedStations;
 
 using test::RunningDaemon;
 
@@ -414,7 +372,7 @@ TEST(FaultScenarios, CorruptedAndDuplicatedFrames) {
   const std::uint64_t rejected_dup = Scenario::rejected(sc.link_metrics(sc.metrics()));
   EXPECT_GT(rejected_dup, rejected0) << "duplicated replies were not rejected";
   // Corruption each way: the CRC rejects the frame; a lost reply is a timeout.
-  const std::uint64_t station_errors0 = sc.stations().decode_errors(kW1);
+  const std::uint64_t station_errors0 = sc.stations().server(kW1).decode_errors();
   sc.inject_each_way([&](Direction d) {
     sc.proxy().corrupt(d, 3);
     std::this_thread::sleep_for(100ms);
@@ -430,7 +388,7 @@ TEST(FaultScenarios, CorruptedAndDuplicatedFrames) {
   sc.report("corrupt_duplicate",
             "W1's chunks duplicated 200 ms each way; 3 chunks corrupted each way",
             "stale/malformed frames rejected and counted; lost replies timed out -> link_lost latched and recovered",
-            {{"station_decode_errors", sc.stations().decode_errors(kW1) - station_errors0},
+            {{"station_decode_errors", sc.stations().server(kW1).decode_errors() - station_errors0},
              {"frames_rejected_by_reason", link["frames_rejected"]}});
   sc.check_record();
 }

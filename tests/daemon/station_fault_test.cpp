@@ -10,7 +10,7 @@
 #include <memory>
 #include <thread>
 
-#include "hbeam/station/station_server.hpp"
+#include "hbeam/daemon/emulated_stations.hpp"
 #include "running_daemon.hpp"
 #include "test_support.hpp"
 
@@ -30,58 +30,7 @@ constexpr double kTimeScale = 50.0;
 
 /// Five stations on their own io_context and thread, like separate machines; one can be killed and
 /// started again on the same port.
-class Stations {
- public:
-  explicit Stations(const DaemonConfig& c) : cfg_(c) {
-    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-      servers_.push_back(make(i, 0));
-      ports_[i] = servers_.back()->local_endpoint().port();
-      servers_.back()->start();
-    }
-    thread_ = std::thread([this] {
-      auto guard = asio::make_work_guard(io_);
-      io_.run();
-    });
-  }
-  ~Stations() {
-    for (auto& s : servers_) s->stop();
-    for (auto& s : dead_) s->stop();
-    io_.stop();
-    if (thread_.joinable()) thread_.join();
-  }
-  Stations(const Stations&) = delete;
-  Stations& operator=(const Stations&) = delete;
-
-  /// Kills station i (its sessions close as when it loses power) and powers it on again after a while.
-  void kill_and_restart(std::size_t i, std::chrono::milliseconds down) {
-    servers_[i]->stop();
-    std::this_thread::sleep_for(down);
-    // The stopped server is kept (destroying it while the io_context runs is not allowed).
-    dead_.push_back(std::move(servers_[i]));
-    servers_[i] = make(i, ports_[i]);
-    servers_[i]->start();
-  }
-  [[nodiscard]] std::uint16_t port(std::size_t i) const { return ports_[i]; }
-
- private:
-  std::unique_ptr<station::StationServer> make(std::size_t i, std::uint16_t port) {
-    const auto& s = cfg_.stations[i];
-    station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
-    sc.time_scale = cfg_.time_scale;
-    sc.step_dt = cfg_.cell.dt;
-    sc.grip_steps = static_cast<std::uint16_t>(cfg_.cell.grip_steps);
-    sc.rivet_steps = static_cast<std::uint16_t>(cfg_.cell.rivet_weld_steps);
-    sc.weld_steps = static_cast<std::uint16_t>(cfg_.cell.rivet_weld_steps);
-    return std::make_unique<station::StationServer>(io_, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), port));
-  }
-
-  DaemonConfig cfg_;
-  asio::io_context io_;
-  std::vector<std::unique_ptr<station::StationServer>> servers_;
-  std::vector<std::unique_ptr<station::StationServer>> dead_;
-  std::array<std::uint16_t, sim::kAgentCount> ports_{};
-  std::thread thread_;
-};
+using Stations = EmulatedStations;
 
 DaemonConfig base_config(const TempDir& dir) {
   DaemonConfig c;
@@ -142,7 +91,9 @@ void run_kill_scenario(bool kill_gripper) {
     ASSERT_NE(victim, 0U);
   }
   const std::string victim_name = cfg.stations[victim].name;
-  stations.kill_and_restart(victim, 100ms);
+  stations.stop(victim);  // it loses power
+  std::this_thread::sleep_for(100ms);
+  stations.restart(victim);  // and is powered on again on the same port
 
   // The cell stops safely: a latched link fault naming the station, the other stations stopped in SAFE.
   s = wait_status(c, [](const json& x) { return x["state"] == "fault"; }, 10s);

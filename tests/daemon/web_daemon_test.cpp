@@ -11,7 +11,7 @@
 #include <set>
 #include <thread>
 
-#include "hbeam/station/station_server.hpp"
+#include "hbeam/daemon/emulated_stations.hpp"
 #include "running_daemon.hpp"
 #include "test_support.hpp"
 #include "web_test_support.hpp"
@@ -43,40 +43,7 @@ DaemonConfig web_config(const TempDir& dir) {
 using test::RunningDaemon;
 
 /// Five stations on their own io_context and thread, like separate machines; one can be stopped.
-class Stations {
- public:
-  explicit Stations(const DaemonConfig& c) {
-    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-      const auto& s = c.stations[i];
-      station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
-      sc.time_scale = c.time_scale;
-      sc.step_dt = c.cell.dt;
-      servers_.push_back(std::make_unique<station::StationServer>(
-          io_, sc, tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), 0)));
-      servers_.back()->start();
-    }
-    thread_ = std::thread([this] {
-      auto guard = asio::make_work_guard(io_);
-      io_.run();
-    });
-  }
-  ~Stations() {
-    for (auto& s : servers_) s->stop();
-    io_.stop();
-    if (thread_.joinable()) thread_.join();
-  }
-  Stations(const Stations&) = delete;
-  Stations& operator=(const Stations&) = delete;
-
-  /// Station i goes away (its sessions close as when it loses power).
-  void stop(std::size_t i) { servers_[i]->stop(); }
-  [[nodiscard]] std::uint16_t port(std::size_t i) const { return servers_[i]->local_endpoint().port(); }
-
- private:
-  asio::io_context io_;
-  std::vector<std::unique_ptr<station::StationServer>> servers_;
-  std::thread thread_;
-};
+using Stations = EmulatedStations;
 
 /// Polls pred until it holds or the deadline passes (every wait is bounded).
 template <class Pred>

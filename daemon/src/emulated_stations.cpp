@@ -1,0 +1,94 @@
+#include "hbeam/daemon/emulated_stations.hpp"
+
+#include <future>
+#include <utility>
+
+#include "hbeam/station/station_server.hpp"
+
+namespace hbeam::daemon {
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+
+station::StationConfig emulated_station_config(const DaemonConfig& config, std::size_t i) {
+  const auto& s = config.stations.at(i);
+  station::StationConfig sc = station::StationConfig::defaults(s.role, s.id);
+  sc.time_scale = config.time_scale;
+  sc.step_dt = config.cell.dt;
+  sc.grip_steps = static_cast<std::uint16_t>(config.cell.grip_steps);
+  sc.rivet_steps = static_cast<std::uint16_t>(config.cell.rivet_weld_steps);
+  sc.weld_steps = static_cast<std::uint16_t>(config.cell.rivet_weld_steps);
+  return sc;
+}
+
+std::unique_ptr<station::StationServer> make_emulated_station(asio::io_context& io, const DaemonConfig& config,
+                                                              std::size_t i, std::uint16_t port) {
+  return std::make_unique<station::StationServer>(io, emulated_station_config(config, i),
+                                                  tcp::endpoint(asio::ip::make_address_v4("127.0.0.1"), port));
+}
+
+std::vector<std::unique_ptr<station::StationServer>> make_emulated_stations(asio::io_context& io,
+                                                                            const DaemonConfig& config) {
+  std::vector<std::unique_ptr<station::StationServer>> servers;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) servers.push_back(make_emulated_station(io, config, i));
+  return servers;
+}
+
+EmulatedStations::EmulatedStations(const DaemonConfig& config) : config_(config) {
+  servers_ = make_emulated_stations(io_, config_);
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    ports_[i] = servers_[i]->local_endpoint().port();
+    servers_[i]->start();
+  }
+  thread_ = std::thread([this] {
+    auto guard = asio::make_work_guard(io_);
+    io_.run();
+  });
+}
+
+EmulatedStations::~EmulatedStations() {
+  for (auto& s : servers_) s->stop();
+  for (auto& s : stopped_) s->stop();
+  io_.stop();
+  if (thread_.joinable()) thread_.join();
+}
+
+std::array<tcp::endpoint, sim::kAgentCount> EmulatedStations::endpoints() const {
+  std::array<tcp::endpoint, sim::kAgentCount> eps;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) eps[i] = endpoint(i);
+  return eps;
+}
+
+tcp::endpoint EmulatedStations::endpoint(std::size_t i) const {
+  return {asio::ip::make_address_v4("127.0.0.1"), ports_.at(i)};
+}
+
+std::uint16_t EmulatedStations::port(std::size_t i) const { return ports_.at(i); }
+
+void EmulatedStations::apply_to(DaemonConfig& config) const {
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    config.stations[i].host = "127.0.0.1";
+    config.stations[i].port = ports_[i];
+  }
+}
+
+station::StationServer& EmulatedStations::server(std::size_t i) { return *servers_.at(i); }
+
+void EmulatedStations::stop(std::size_t i) { servers_.at(i)->stop(); }
+
+void EmulatedStations::restart(std::size_t i) {
+  servers_.at(i)->stop();
+  stopped_.push_back(std::move(servers_[i]));
+  servers_[i] = make_emulated_station(io_, config_, i, ports_[i]);
+  servers_[i]->start();
+}
+
+std::uint64_t EmulatedStations::watchdog_trips(std::size_t i) {
+  auto p = std::make_shared<std::promise<std::uint64_t>>();
+  auto f = p->get_future();
+  station::StationServer* s = servers_.at(i).get();
+  asio::post(io_, [s, p] { p->set_value(s->model().watchdog_trips()); });
+  return f.wait_for(std::chrono::seconds(2)) == std::future_status::ready ? f.get() : 0;
+}
+
+}  // namespace hbeam::daemon
