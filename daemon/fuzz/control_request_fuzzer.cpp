@@ -1,5 +1,5 @@
-// libFuzzer harness for the status/control request handler (handle_control_request), the code that
-// answers every line a status client sends.
+// libFuzzer harness for the status/control request handler (handle_control_line), the code that
+// answers every line a status client sends; history pages come from a RecordReader, synchronously.
 //
 // A Cell is built once, its stations never connected and its io_context never run, with a record in
 // a temporary file; each input is one request line. Checks: the handler never throws or crashes, and
@@ -17,6 +17,7 @@
 #include <string_view>
 
 #include "hbeam/daemon/production_record.hpp"
+#include "hbeam/daemon/record_reader.hpp"
 #include "hbeam/daemon/status_server.hpp"
 
 namespace {
@@ -28,6 +29,8 @@ struct Fixture {
   d::DaemonConfig config;
   std::unique_ptr<d::ProductionRecord> record;
   std::unique_ptr<d::Cell> cell;
+  std::unique_ptr<d::RecordReader> reader;
+  d::ControlHooks hooks;
 
   Fixture() {
     const auto db = std::filesystem::temp_directory_path() /
@@ -39,6 +42,8 @@ struct Fixture {
     std::array<boost::asio::ip::tcp::endpoint, hbeam::sim::kAgentCount> endpoints{};
     for (auto& e : endpoints) e = {boost::asio::ip::make_address_v4("127.0.0.1"), 9};
     cell = std::make_unique<d::Cell>(io, config, endpoints, *record);
+    reader = std::make_unique<d::RecordReader>(config.db);
+    hooks.history = [this](const d::HistoryQuery& q, const d::Reply& reply) { reply(d::history_reply(reader->history(q))); };
   }
 };
 
@@ -47,7 +52,13 @@ struct Fixture {
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   static Fixture fixture;
   const std::string_view line(reinterpret_cast<const char*>(data), size);
-  const nlohmann::json reply = d::handle_control_request(*fixture.cell, "fuzz-token", line);
+  nlohmann::json reply;
+  int replies = 0;
+  d::handle_control_line(*fixture.cell, "fuzz-token", fixture.hooks, line, "fuzz", [&](nlohmann::json r) {
+    reply = std::move(r);
+    ++replies;
+  });
+  if (replies != 1) __builtin_trap();
   if (!reply.is_object()) __builtin_trap();
   const auto ok = reply.find("ok");
   if (ok == reply.end() || !ok->is_boolean()) __builtin_trap();
