@@ -25,6 +25,7 @@ class Query {
   Query(const Query&) = delete;
   Query& operator=(const Query&) = delete;
   [[nodiscard]] bool ok() const noexcept { return rc_ == SQLITE_OK; }
+  [[nodiscard]] sqlite3_stmt* get() const noexcept { return stmt_; }
   void bind(int i, std::int64_t v) {
     if (rc_ == SQLITE_OK) rc_ = sqlite3_bind_int64(stmt_, i, v);
   }
@@ -137,7 +138,7 @@ HistoryPage read_page(sqlite3* db, const HistoryQuery& query) {
         more = true;
         break;
       }
-      JobRow r;
+      JobRow r = job_row_from(q.get());  // the record's figures (active, downtime, restarts, paused)
       json extra = json::object();
       for (int c = 0; c < q.columns(); ++c) {
         const std::string_view n = q.name(c);

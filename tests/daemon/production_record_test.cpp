@@ -1,7 +1,7 @@
 // The production record: jobs, plates through pending / in progress / done, faults, events; files
 // 0600; a damaged record refused; the schema migrated; makespan with restarts and downtime; sticky stops.
 
-#include "hbeam/daemon/production_record.hpp"
+#include "hbeam/daemon/record_reader.hpp"  // first: Asio headers
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -12,6 +12,7 @@
 #include <iterator>
 #include <thread>
 
+#include "hbeam/daemon/production_record.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -300,6 +301,16 @@ TEST(ProductionRecord, MakespanAfterARestartCountsTheLostWorkAndTheDowntime) {
   EXPECT_EQ(done->restarts, 1);
   EXPECT_FALSE(done->paused);
   EXPECT_EQ(done->to_json()["restarts"], 1);
+  // History read off the control thread shows the same figures.
+  RecordReader reader(path);
+  const auto page = reader.history({});
+  ASSERT_TRUE(page.error.empty()) << page.error;
+  ASSERT_EQ(page.jobs.size(), 1U);
+  EXPECT_EQ(page.jobs[0]["restarts"], 1);
+  EXPECT_EQ(page.jobs[0]["active_steps"], *done->active_steps);
+  EXPECT_EQ(page.jobs[0]["downtime_steps"], *done->downtime_steps);
+  EXPECT_EQ(page.jobs[0]["makespan_steps"], done->makespan_steps);
+  EXPECT_EQ(page.jobs[0]["paused"], false);
 }
 
 TEST(ProductionRecord, RestartCountsTheLastPlateDoneWhenItIsNewerThanTheCheckpoint) {
