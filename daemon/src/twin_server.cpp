@@ -127,7 +127,7 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
   // An event or a reply: kept in order; when the queue is full the oldest is dropped.
   void push_event(Message m) {
-    if (closed_) return;
+    if (closed_ || close_after_write_) return;
     auto core = core_.lock();
     if (!core) return;
     if (queue_.push_event(std::move(m))) {
@@ -140,7 +140,7 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
   // Telemetry: only the newest waits; a replaced one is dropped.
   void push_telemetry(Message m) {
-    if (closed_) return;
+    if (closed_ || close_after_write_) return;
     auto core = core_.lock();
     if (!core) return;
     if (queue_.push_telemetry(std::move(m))) {
@@ -229,9 +229,9 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
   // The last message to this client: written, then the connection closes.
   void finish(const json& message) {
-    done_ = true;
-    close_after_write_ = true;
     push_event(make_message(message));
+    done_ = true;
+    close_after_write_ = true;  // nothing more is queued: the connection closes once this is written
   }
 
   void handle(TwinServer::Core& core, const std::string& line) {
