@@ -414,7 +414,8 @@ std::string live_section(const LiveRunInfo& info, const std::vector<LiveSchedule
   }
   md << "\n";
 
-  // What the table does not show: the jobs that went wrong and a daemon that ran something else.
+  // What the table does not show, per scheduler: what ended the jobs not done, and a daemon that ran
+  // something else than it was asked for. Every job's own note is in the CSV.
   std::vector<std::string> notes;
   for (const auto& s : all) {
     const LiveSummary t = summarise_live(s.jobs, info.max_steps);
@@ -424,10 +425,31 @@ std::string live_section(const LiveRunInfo& info, const std::vector<LiveSchedule
     }
     if (t.other_jobs > 0)
       notes.push_back(s.display + sprint(": %zu jobs in the record are not the simulator's job.", t.other_jobs));
+    std::map<std::string, std::size_t> endings;  // "fault not_following", "timeout", ...
+    std::map<std::string, std::size_t> switches;
+    const LiveJob* first = nullptr;
     for (const auto& j : s.jobs) {
-      if (j.done() && j.note.empty()) continue;
-      notes.push_back(s.display + sprint(": %zu plates, seed %llu: ", j.plates, static_cast<unsigned long long>(j.seed)) +
-                      j.outcome + (j.note.empty() ? "" : " (" + j.note + ")") + ".");
+      if (!j.switched.empty()) ++switches[j.switched];
+      if (j.done()) continue;
+      ++endings[j.outcome + (j.fault_code.empty() ? "" : " " + j.fault_code)];
+      if (first == nullptr) first = &j;
+    }
+    if (!endings.empty()) {
+      std::vector<std::string> parts;
+      std::size_t n = 0;
+      for (const auto& [what, count] : endings) {
+        parts.push_back(sprint("%zu ", count) + what);
+        n += count;
+      }
+      notes.push_back(s.display + sprint(": %zu of %zu jobs not done live (", n, t.jobs) + joined(parts) +
+                      "); the first, " + sprint("%zu plates, seed %llu: ", first->plates,
+                                                 static_cast<unsigned long long>(first->seed)) +
+                      table_text(first->note.empty() ? first->outcome : first->note) + ".");
+    }
+    for (const auto& [what, count] : switches) {
+      notes.push_back(s.display + sprint(": in %zu of %zu jobs the daemon ran another controller for part of the job (",
+                                         count, t.jobs) +
+                      what + "), so these live figures are partly that controller's.");
     }
   }
   if (notes.empty()) {
@@ -444,13 +466,14 @@ std::string live_section(const LiveRunInfo& info, const std::vector<LiveSchedule
 std::string live_jobs_csv(const std::vector<LiveScheduler>& all) {
   std::ostringstream out;
   out << "scheduler,controller_arg,plates,seed,outcome,record_id,record_controller,makespan_steps,lb_steps,"
-         "predicted_steps,same_job,sim_done,sim_makespan_steps,note\n";
+         "predicted_steps,same_job,sim_done,sim_makespan_steps,fault_code,switched,note\n";
   for (const auto& s : all) {
     for (const auto& j : s.jobs) {
       out << csv_text(s.key) << "," << csv_text(s.controller) << "," << j.plates << "," << j.seed << ","
           << csv_text(j.outcome) << "," << j.record_id << "," << csv_text(j.controller) << "," << j.makespan_steps
           << "," << j.lb_steps << "," << j.predicted_steps << "," << (j.same_job ? 1 : 0) << ","
-          << (j.sim_done ? 1 : 0) << "," << j.sim_makespan_steps << "," << csv_text(j.note) << "\n";
+          << (j.sim_done ? 1 : 0) << "," << j.sim_makespan_steps << "," << csv_text(j.fault_code) << ","
+          << csv_text(j.switched) << "," << csv_text(j.note) << "\n";
     }
   }
   return out.str();

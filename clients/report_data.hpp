@@ -130,6 +130,10 @@ struct LiveJob {
   bool sim_done = false;        ///< The simulator finished the job.
   int sim_makespan_steps = 0;   ///< The simulator's makespan (steps taken when it failed).
   std::string note;             ///< What went wrong or changed (a fallback), in words, for the report.
+  std::string fault_code;       ///< The latched fault's code when the outcome is "fault".
+  /// Set when the daemon ran another controller for part of the job: its fallback reason, or the
+  /// controllers its status showed.
+  std::string switched;
   /// The record says the job is done.
   [[nodiscard]] bool done() const noexcept { return outcome == "done"; }
 };

@@ -262,7 +262,9 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
     const json st = r->value("result", json::object());
     if (st.value("state", "") == "fault") {
       ending = "fault";
-      ending_note = "after step " + std::to_string(last_step) + ", latched " + fault_text(st.value("fault", json()));
+      const json fault = st.value("fault", json());
+      if (fault.is_object() && fault.contains("code")) out.fault_code = text_of(fault["code"]);
+      ending_note = "after step " + std::to_string(last_step) + ", latched " + fault_text(fault);
       break;
     }
     const json& active = st.contains("job") ? st["job"] : json();
@@ -280,6 +282,12 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
     std::this_thread::sleep_for(kPollPeriod);
   }
   const bool recorded = read_record(session, id, job, out);
+  seen.erase(out.controller);
+  // Only a controller seen in the job's own status counts: the fallback reason may be an earlier job's.
+  std::vector<std::string> switched;
+  for (const auto& name : seen) switched.push_back("status showed controller " + name);
+  if (!switched.empty() && !fallback.empty()) switched.push_back("fallback: " + fallback);
+  for (const auto& w : switched) out.switched += (out.switched.empty() ? "" : "; ") + w;
   if (!ending.empty()) {
     out.outcome = ending;
     out.note = ending_note;
@@ -290,11 +298,6 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
     out.note = "history holds no job " + std::to_string(id);
     return false;
   }
-  std::vector<std::string> notes;
-  if (!fallback.empty()) notes.push_back("fallback: " + fallback);
-  seen.erase(out.controller);
-  for (const auto& name : seen) notes.push_back("status showed controller " + name);
-  for (const auto& n : notes) out.note += (out.note.empty() ? "" : "; ") + n;
   // A failed job leaves the stations stopped: the next job gets a fresh daemon.
   return out.done();
 }

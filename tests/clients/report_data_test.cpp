@@ -234,6 +234,8 @@ TEST(LiveSection, TablesNotesAndTheSplice) {
   LiveScheduler planner{"planner", "planner", "planner", "planner",
                         {live_job(6, "fault", 0, 420, 420, true, 420), live_job(7, "done", 490, 490, 490, true, 490)}};
   planner.jobs.front().note = "latched: W3 watchdog";
+  planner.jobs.front().fault_code = "watchdog";
+  planner.jobs.back().switched = "fallback: lookahead predicts a timeout";
   const std::string md = live_section(info, {fixed, planner});
   EXPECT_NE(md.find("| fixed | `fixed` | planner | 1 | 1 | 1 | 450.0 | 450.0 | +0.00% | 1.0714 | 1.0714 | 0.22% |"),
             std::string::npos)
@@ -241,12 +243,20 @@ TEST(LiveSection, TablesNotesAndTheSplice) {
   EXPECT_NE(md.find("| planner | `planner` | planner | 2 | 1 | 2 | 1495.0 | 455.0 | +0.00% |"), std::string::npos) << md;
   EXPECT_NE(md.find("| 7 | planner | 490.0 | 1/1 | 490.0 | 490.0 | +0.00% | 0.00% |"), std::string::npos) << md;
   EXPECT_NE(md.find("fixed: asked for `--controller fixed` (fixed), the record names planner."), std::string::npos) << md;
-  EXPECT_NE(md.find("planner: 6 plates, seed 7: fault (latched: W3 watchdog)."), std::string::npos) << md;
+  EXPECT_NE(md.find("planner: 1 of 2 jobs not done live (1 fault watchdog); the first, 6 plates, seed 7: latched: "
+                    "W3 watchdog."),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("planner: in 1 of 2 jobs the daemon ran another controller for part of the job (fallback: "
+                    "lookahead predicts a timeout)"),
+            std::string::npos)
+      << md;
   const std::string csv = live_jobs_csv({fixed, planner});
   EXPECT_EQ(csv.substr(0, csv.find('\n')),
             "scheduler,controller_arg,plates,seed,outcome,record_id,record_controller,makespan_steps,lb_steps,"
-            "predicted_steps,same_job,sim_done,sim_makespan_steps,note");
-  EXPECT_NE(csv.find("\"planner\",\"planner\",6,7,\"fault\",1,\"planner\",0,420,420,1,1,420,\"latched: W3 watchdog\""),
+            "predicted_steps,same_job,sim_done,sim_makespan_steps,fault_code,switched,note");
+  EXPECT_NE(csv.find("\"planner\",\"planner\",6,7,\"fault\",1,\"planner\",0,420,420,1,1,420,\"watchdog\",\"\","
+                     "\"latched: W3 watchdog\""),
             std::string::npos)
       << csv;
 
