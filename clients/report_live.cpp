@@ -34,6 +34,8 @@ constexpr auto kStartDeadline = 30s;
 /// One request and its reply (job.start runs the daemon's lookahead).
 constexpr auto kRequestDeadline = 20s;
 constexpr auto kPollPeriod = 50ms;
+/// Reads of the record, kPollPeriod apart, until it shows the end of a job the status says ended.
+constexpr int kRecordRetries = 40;
 /// A job's wall-time bound: the cell's step limit at the time scale, times this, plus the slack.
 constexpr double kJobMargin = 1.5;
 constexpr double kJobSlackSeconds = 10.0;
@@ -281,7 +283,12 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
     }
     std::this_thread::sleep_for(kPollPeriod);
   }
-  const bool recorded = read_record(session, id, job, out);
+  bool recorded = read_record(session, id, job, out);
+  // The record is read on its own connection: give it a moment to show the end the status showed.
+  for (int retry = 0; ending.empty() && retry < kRecordRetries && (!recorded || out.outcome.empty()); ++retry) {
+    std::this_thread::sleep_for(kPollPeriod);
+    recorded = read_record(session, id, job, out);
+  }
   seen.erase(out.controller);
   // Only a controller seen in the job's own status counts: the fallback reason may be an earlier job's.
   std::vector<std::string> switched;
@@ -293,9 +300,10 @@ bool run_job(Session& session, const sim::Job& job, double timeout_s, LiveJob& o
     out.note = ending_note;
     return false;
   }
-  if (!recorded) {
+  if (!recorded || out.outcome.empty()) {
     out.outcome = "no record";
-    out.note = "history holds no job " + std::to_string(id);
+    out.note = recorded ? "the record does not show job " + std::to_string(id) + " ended"
+                        : "history holds no job " + std::to_string(id);
     return false;
   }
   // A failed job leaves the stations stopped: the next job gets a fresh daemon.
