@@ -15,6 +15,7 @@
 #include <sstream>
 #include <thread>
 
+#include "hbeam/daemon/production_record.hpp"
 #include "test_support.hpp"
 
 namespace hbeam::daemon {
@@ -155,6 +156,41 @@ TEST_F(HbeamctlTest, JobFromAFile) {
   const CtlRun bad = hbeamctl(dir_, with({"job", "start", "--job", job, "--job-index", "2"}));
   EXPECT_EQ(bad.code, 2);
   EXPECT_NE(bad.err.find("out of range"), std::string::npos) << bad.err;
+}
+
+TEST_F(HbeamctlTest, HistoryPagesThroughEveryJob) {
+  {
+    // 250 finished jobs written beside the daemon (WAL: a second writer waits its turn).
+    ProductionRecord rec(dir_.file("record.db"), false);
+    sim::Job job;
+    job.push_back({0, 1.5});
+    job.push_back({1, 4.0});
+    for (int i = 0; i < 250; ++i) {
+      std::int64_t id = 0;
+      ASSERT_FALSE(rec.create_job(job, static_cast<std::uint64_t>(i), 100, 101, "planner", id));
+      ASSERT_FALSE(rec.finish_job(id, "done", 102));
+    }
+  }
+  auto jobs_of = [](const CtlRun& r) {
+    const json j = json::parse(r.out, nullptr, false);
+    return j.is_discarded() ? json() : j["result"]["jobs"];
+  };
+  CtlRun r = hbeamctl(dir_, with({"history", "--all", "--json"}));
+  ASSERT_EQ(r.code, 0) << r.err;
+  json jobs = jobs_of(r);
+  ASSERT_TRUE(jobs.is_array()) << r.out.substr(0, 200);
+  ASSERT_EQ(jobs.size(), 250U);  // one document, all of them, newest first
+  EXPECT_EQ(jobs[0]["id"], 250);
+  EXPECT_EQ(jobs[249]["id"], 1);
+  r = hbeamctl(dir_, with({"history", "--limit", "150", "--json"}));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(jobs_of(r).size(), 150U);
+  r = hbeamctl(dir_, with({"history", "--json"}));  // the default: the newest 20
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(jobs_of(r).size(), 20U);
+  r = hbeamctl(dir_, with({"history", "--all"}));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("planner"), std::string::npos);
 }
 
 TEST_F(HbeamctlTest, ErrorsGiveNonZeroExits) {
