@@ -72,10 +72,17 @@ tcp::endpoint AcceptLoop::local_endpoint() const {
 
 std::uint64_t AcceptLoop::backoffs() const noexcept { return state_->backoffs; }
 
+bool is_loopback_peer(const asio::ip::address& a) noexcept {
+  if (a.is_v6() && a.to_v6().is_v4_mapped())
+    return asio::ip::make_address_v4(asio::ip::v4_mapped, a.to_v6()).is_loopback();
+  return a.is_loopback();
+}
+
 Lane choose_lane(const ConnectionLimits& limits, std::size_t open, std::size_t open_from_peer,
                  const asio::ip::address& peer) noexcept {
   if (open >= limits.max_clients) return Lane::kReserve;
-  if (limits.max_per_peer > 0 && !peer.is_loopback() && open_from_peer >= limits.max_per_peer) return Lane::kReserve;
+  if (limits.max_per_peer > 0 && !is_loopback_peer(peer) && open_from_peer >= limits.max_per_peer)
+    return Lane::kReserve;
   return Lane::kNormal;
 }
 

@@ -252,7 +252,7 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
     } else if (req["type"] == "ping") {
       return push_event(make_message({{"type", "pong"}}));
     } else if (alert) {
-      if (!core.options.remote_alerts && !address_.is_loopback()) {
+      if (!core.options.remote_alerts && !is_loopback_peer(address_)) {
         ++core.counters.alerts_refused;
         spdlog::warn("twin client {}: alert refused: alerts from other hosts are off (twin_remote_alerts)", peer_);
         error = "alerts from other hosts are off (twin_remote_alerts); send {\"cmd\":\"estop\"} to the status port";

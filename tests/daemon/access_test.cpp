@@ -377,6 +377,9 @@ TEST(StatusServerGuard, ReservePoolClosesTheOldestAndLanesFollowTheLimits) {
   EXPECT_EQ(choose_lane(limits, 4, 0, local), Lane::kReserve);
   EXPECT_EQ(choose_lane(limits, 1, 1, remote), Lane::kNormal);
   EXPECT_EQ(choose_lane(limits, 2, 2, remote), Lane::kReserve);
+  EXPECT_EQ(choose_lane(limits, 2, 2, asio::ip::make_address("::ffff:127.0.0.1")), Lane::kNormal);
+  EXPECT_TRUE(is_loopback_peer(asio::ip::make_address("::1")));
+  EXPECT_FALSE(is_loopback_peer(asio::ip::make_address("::ffff:192.0.2.7")));
 }
 
 TEST(StatusAccess, ReserveLaneServesOnlyEstopAndStatusWhenFull) {

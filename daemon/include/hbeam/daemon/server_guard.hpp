@@ -64,6 +64,9 @@ struct ConnectionLimits {
   std::size_t reserve = 8;          ///< reserve lane connections at once (the oldest is closed for a new one)
 };
 
+/// True for a loopback address, IPv4-mapped ones ("::ffff:127.0.0.1" on a dual-stack bind) included.
+[[nodiscard]] bool is_loopback_peer(const boost::asio::ip::address& a) noexcept;
+
 /// The lane for a connection from peer when `open` normal slots are taken, `open_from_peer` of them
 /// by peer's address. Loopback peers are not limited per address: every local user shares 127.0.0.1,
 /// so a per-address cap would let one local user lock out the others; the reserve lane is what keeps
