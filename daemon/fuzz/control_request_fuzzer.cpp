@@ -54,10 +54,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const std::string_view line(reinterpret_cast<const char*>(data), size);
   nlohmann::json reply;
   int replies = 0;
-  d::handle_control_line(*fixture.cell, "fuzz-token", fixture.hooks, line, "fuzz", [&](nlohmann::json r) {
-    reply = std::move(r);
+  d::handle_control_line(*fixture.cell, "fuzz-token", fixture.hooks, line, "fuzz", d::Reply([&](std::string text) {
+    reply = nlohmann::json::parse(text, nullptr, false);
     ++replies;
-  });
+  }));
   if (replies != 1) __builtin_trap();
   if (!reply.is_object()) __builtin_trap();
   const auto ok = reply.find("ok");

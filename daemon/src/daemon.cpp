@@ -79,7 +79,12 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
     return extra;
   };
   hooks.history = [this, reader](const HistoryQuery& query, const Reply& reply) {
-    reader->async_history(query, io_.get_executor(), [reply](HistoryPage page) { reply(history_reply(page)); });
+    reader->async_history(
+        query,
+        [](HistoryPage page) {
+          return history_reply(std::move(page)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+        },
+        io_.get_executor(), [reply](std::string text) { reply.send_text(std::move(text)); });
   };
   try {
     status_ = std::make_unique<StatusServer>(

@@ -1,6 +1,8 @@
 #include "hbeam/daemon/record_reader.hpp"
 
 #include <sqlite3.h>
+#include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <set>
@@ -183,7 +185,11 @@ HistoryPage read_page(sqlite3* db, const HistoryQuery& query) {
 RecordReader::RecordReader(std::string path)
     : path_(std::move(path)), pending_(std::make_shared<std::atomic<std::size_t>>(0)) {
   work_.emplace(asio::make_work_guard(worker_io_));
-  worker_ = std::thread([this] { worker_io_.run(); });
+  worker_ = std::thread([this] {
+    // Per-thread nice on Linux; failing to lower our own priority is harmless.
+    (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), 10);
+    worker_io_.run();
+  });
 }
 
 RecordReader::~RecordReader() {
@@ -202,13 +208,14 @@ HistoryPage RecordReader::history(const HistoryQuery& query) {
   return read_page(db_->db, query);
 }
 
-void RecordReader::async_history(const HistoryQuery& query, asio::any_io_executor reply_to, PageHandler done) {
+void RecordReader::async_history(const HistoryQuery& query, Formatter format, asio::any_io_executor reply_to,
+                                 TextHandler done) {
   pending_->fetch_add(1);
-  asio::post(worker_io_, [this, query, reply_to = std::move(reply_to), done = std::move(done),
-                          pending = pending_]() mutable {
-    HistoryPage page = history(query);
+  asio::post(worker_io_, [this, query, format = std::move(format), reply_to = std::move(reply_to),
+                          done = std::move(done), pending = pending_]() mutable {
+    std::string text = format(history(query));
     pending->fetch_sub(1);
-    asio::post(reply_to, [done = std::move(done), page = std::move(page)]() mutable { done(std::move(page)); });
+    asio::post(reply_to, [done = std::move(done), text = std::move(text)]() mutable { done(std::move(text)); });
   });
 }
 

@@ -29,6 +29,8 @@ bool is_normal_close(const boost::system::error_code& ec) {
 
 json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
 
+std::string to_text(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+
 // The "cmd" of a request line, empty when it has none (the reserve lane's filter).
 std::string command_of(std::string_view line) {
   const json req = json::parse(is_valid_utf8(line) ? std::string(line) : repair_utf8(line), nullptr, false);
@@ -208,16 +210,19 @@ class Session : public std::enable_shared_from_this<Session> {
     ++core.counters.requests;
     awaiting_ = true;
     std::weak_ptr<Session> weak = weak_from_this();
-    core.handler(line, peer_, [weak](json reply) {
-      if (auto self = weak.lock()) self->on_reply(std::move(reply));
-    });
+    core.handler(line, peer_, Reply([weak](std::string text) {
+      if (auto self = weak.lock()) self->on_reply(std::move(text));
+    }));
   }
 
-  void on_reply(json reply) {
+  void on_reply(std::string text) {
     if (closed_ || !awaiting_) return;
     awaiting_ = false;
-    if (done_) return finish(std::move(reply));
-    respond(reply);
+    if (done_) {
+      close_after_write_ = true;
+      return respond_text(std::move(text));
+    }
+    respond_text(std::move(text));
     if (in_consume_) return;  // consume() goes on by itself
     std::string rest = std::move(stash_);
     stash_.clear();
@@ -232,10 +237,11 @@ class Session : public std::enable_shared_from_this<Session> {
     respond(reply);
   }
 
-  void respond(const json& reply) {
+  void respond(const json& reply) { respond_text(to_text(reply)); }
+
+  void respond_text(std::string text) {
     auto core = core_.lock();
     if (!core) return close();
-    std::string text = reply.dump(-1, ' ', false, json::error_handler_t::replace);
     text.push_back('\n');
     queued_bytes_ += text.size();
     if (queued_bytes_ > core->options.max_output) {
@@ -475,9 +481,12 @@ json answer_control_request(Cell& cell, const std::string& token, const ControlH
 
 }  // namespace
 
-json history_reply(const HistoryPage& page) {
+void Reply::operator()(const json& reply) const { sink_(to_text(reply)); }
+
+json history_reply(HistoryPage page) {
   if (!page.error.empty()) return error_reply("history: " + page.error);
-  json result = {{"jobs", page.jobs}};
+  json result = json::object();
+  result["jobs"] = std::move(page.jobs);
   if (page.next_cursor) result["next_cursor"] = *page.next_cursor;
   return {{"ok", true}, {"result", std::move(result)}};
 }
@@ -516,7 +525,8 @@ void handle_control_line(Cell& cell, const std::string& token, const ControlHook
 
 json handle_control_request(Cell& cell, const std::string& token, std::string_view line, const std::string& peer) {
   json out;
-  handle_control_line(cell, token, ControlHooks{}, line, peer, [&out](json r) { out = std::move(r); });
+  handle_control_line(cell, token, ControlHooks{}, line, peer,
+                      Reply([&out](std::string text) { out = json::parse(text, nullptr, false); }));
   return out;
 }
 

@@ -259,7 +259,7 @@ class StatusHarness {
  public:
   explicit StatusHarness(StatusServer::Options o) {
     server_ = std::make_unique<StatusServer>(t_.io(), loopback(0), o, [](std::string_view line, const std::string&,
-                                                                          const Reply& reply) {
+                                                                          Reply reply) {
       const json req = json::parse(line, nullptr, false);
       if (!req.is_object() || !req.contains("cmd")) return reply({{"ok", false}, {"error", "bad request"}});
       reply({{"ok", true}, {"cmd", req["cmd"]}});

@@ -37,11 +37,14 @@ struct HistoryPage {
   std::optional<std::int64_t> next_cursor;  ///< set when older jobs remain: the cursor of the next page
 };
 
-/// A read-only view of the record at path, queried on its own worker thread.
+/// A read-only view of the record at path, queried on its own worker thread, which runs at a lower
+/// priority (nice +10) than the control loop's: a burst of queries never competes with the loop.
 class RecordReader {
  public:
-  /// Receives a page on the io_context given to async_history.
-  using PageHandler = std::function<void(HistoryPage)>;
+  /// Turns a page into its reply text, on the worker thread (so the loop's thread only writes it).
+  using Formatter = std::function<std::string(HistoryPage)>;
+  /// Receives the text on the io_context given to async_history.
+  using TextHandler = std::function<void(std::string)>;
 
   /// Starts the worker; the database is opened read-only on first use (so the writer creates it first).
   explicit RecordReader(std::string path);
@@ -50,8 +53,9 @@ class RecordReader {
   RecordReader(const RecordReader&) = delete;
   RecordReader& operator=(const RecordReader&) = delete;
 
-  /// Runs query on the worker thread and posts its page to reply_to, where done is called.
-  void async_history(const HistoryQuery& query, boost::asio::any_io_executor reply_to, PageHandler done);
+  /// Runs query and format on the worker thread and posts the text to reply_to, where done is called.
+  void async_history(const HistoryQuery& query, Formatter format, boost::asio::any_io_executor reply_to,
+                     TextHandler done);
   /// Runs query on the calling thread (tests, the fuzzer); not concurrently with the worker.
   [[nodiscard]] HistoryPage history(const HistoryQuery& query);
   /// Queries waiting or running on the worker now.

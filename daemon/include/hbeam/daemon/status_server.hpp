@@ -21,8 +21,21 @@ namespace hbeam::daemon {
 
 class Cell;
 
-/// Sends the reply to one request line; call it once, now or later, on the server's io_context thread.
-using Reply = std::function<void(nlohmann::json reply)>;
+/// Sends the reply to one request line: call it once, now or later, on the server's io_context thread.
+class Reply {
+ public:
+  /// Receives the reply as one line of JSON text (no newline).
+  using Sink = std::function<void(std::string text)>;
+  /// A reply going to sink.
+  explicit Reply(Sink sink) : sink_(std::move(sink)) {}
+  /// Sends reply, serialised here.
+  void operator()(const nlohmann::json& reply) const;
+  /// Sends a reply serialised elsewhere (a worker thread): one JSON object, no newline.
+  void send_text(std::string text) const { sink_(std::move(text)); }
+
+ private:
+  Sink sink_;
+};
 /// Answers one request line (without its newline) from peer ("address:port") by calling reply once.
 using LineHandler = std::function<void(std::string_view line, const std::string& peer, Reply reply)>;
 
@@ -106,6 +119,6 @@ void handle_control_line(Cell& cell, const std::string& token, const ControlHook
 
 /// The reply object for a history page: {"ok": true, "result": {"jobs": [...], "next_cursor": C}}
 /// (next_cursor only when older jobs remain), or the page's error.
-[[nodiscard]] nlohmann::json history_reply(const HistoryPage& page);
+[[nodiscard]] nlohmann::json history_reply(HistoryPage page);
 
 }  // namespace hbeam::daemon
