@@ -12,6 +12,8 @@ hbeam_add_module(daemon
     src/daemon_config.cpp
     src/emulated_stations.cpp
     src/line_framer.cpp
+    src/lookahead_worker.cpp
+    src/production_cycle.cpp
     src/production_record.cpp
     src/record_reader.cpp
     src/server_guard.cpp

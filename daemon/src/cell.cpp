@@ -285,14 +285,19 @@ void Cell::on_reads_done() {
         all_operational = false;
       }
     }
-    if (mode_ == Mode::kRunning && all_operational && job_) advance_job();
+    if (mode_ == Mode::kRunning && all_operational && job_) {
+      advance_job();
+      return;
+    }
   }
+  stepped_last_tick_ = false;
 }
 
 void Cell::advance_job() {
   ActiveJob& j = *job_;
   const sim::CellParams& params = config_.cell;
   if (!j.cycle) {
+    stepped_last_tick_ = false;
     // Waiting for the start prediction; a worker that does not answer in time does not hold the job.
     if (Clock::now() - j.planning_since > kPlanningLimit) {
       spdlog::warn("job {}: no start prediction within {} ms; starting without one", j.id, kPlanningLimit.count());
@@ -306,8 +311,26 @@ void Cell::advance_job() {
     j.cycle->resync(views);
     controller_->reset(params, j.job, j.cycle->state());
     j.resync = false;
+    stepped_last_tick_ = false;
   }
-  const CycleStep r = j.cycle->step(views, *controller_);
+  // The plan keeps the stations' clock, counted from a base taken whenever the job was not stepping
+  // (a start, a resume, a station held in SAFE): a late tick neither slows the plan nor lets a
+  // running program get ahead of it. The fastest clock counts; a slower station shows as trailing.
+  if (!stepped_last_tick_) {
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) clock_base_[i] = live_[i].station_time_us;
+    clock_base_job_step_ = j.step;
+    clock_base_plan_step_ = j.cycle->plan_step();
+  }
+  int clock = 0;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    const double d = static_cast<double>(live_[i].station_time_us) - static_cast<double>(clock_base_[i]);
+    clock = std::max(clock, static_cast<int>(std::llround(d / (params.dt * 1e6))));
+  }
+  // The plan step for the commands of the stations' next step.
+  const int elapsed = clock_base_plan_step_ + clock + 1 - j.cycle->plan_step();
+  stepped_last_tick_ = true;
+  const CycleStep r = j.cycle->step(views, *controller_, elapsed);
+  catch_up_steps_ += static_cast<std::uint64_t>(r.caught_up);
   if (r.collision) {
     latch_fault("plan_collision", "the controller's step would bring a track under d_safe; nothing moved");
     return;
@@ -336,8 +359,10 @@ void Cell::advance_job() {
   last_step_ = {last_read_us_, decide_us, step_us};
   if (step_observer_) step_observer_(last_step_);
 
-  ++j.step;
-  if (j.step % kLookaheadEverySteps == 0) request_lookahead(false);
+  // Cell time: the station steps that passed.
+  const int before = j.step;
+  j.step = std::max(j.step, clock_base_job_step_ + clock + 1);
+  if (j.step / kLookaheadEverySteps != before / kLookaheadEverySteps) request_lookahead(false);
   if (j.step >= params.max_steps) {
     spdlog::error("job {}: not done in {} steps", j.id, params.max_steps);
     finish_job(false);
@@ -870,6 +895,7 @@ json Cell::metrics() const {
           {"held_steps", held_steps_},
           {"plan_waits", plan_waits_},
           {"fallbacks", fallbacks_},
+          {"catch_up_steps", catch_up_steps_},
           {"links", links},
           {"latency",
              {{"read_five", percentiles(read_latency_us_)},

@@ -78,13 +78,45 @@ void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCoun
       }
       continue;
     }
-    if (live[a].target_y != s.y[a]) intent.move_to = s.y[a];
+    // A motion the environment drives (going home) is sent whole: the station's kinematics are the
+    // plan's, so it keeps the plan's pace whatever the control loop's timing.
+    const bool to_home = a == sim::kGripper ? s.gripper_phase == sim::GripperPhase::kReturning ||
+                                                  s.gripper_phase == sim::GripperPhase::kFinalReturn
+                                            : s.welder(a) == sim::WelderPhase::kFinalReturn;
+    const double target = to_home ? sim::home_position(params_, a) : s.y[a];
+    if (live[a].target_y != target) intent.move_to = target;
   }
 }
 
+bool ProductionCycle::take_step(const sim::Actions& actions) noexcept {
+  const sim::CellState before = env_.state();
+  sim::Actions a = actions;
+  (void)sim::shield_actions(params_, env_.job(), before, a);
+  (void)env_.step(a);
+  if (env_.state().collided) {
+    // The plan's own collision check: the step is not taken and nothing moves.
+    env_.restore(env_.job(), before);
+    return false;
+  }
+  const sim::CellState& after = env_.state();
+  history_[static_cast<std::size_t>(after.step) % kHistory] = after;
+  oldest_ = std::max(oldest_, after.step - static_cast<int>(kHistory) + 1);
+  queue_events(before, after);
+  return true;
+}
+
 CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>& live,
-                                sim::Controller& controller) noexcept {
+                                sim::Controller& controller, int elapsed) noexcept {
   CycleStep out;
+  // Steps the cell ran without a new command (a late control step): the policy's agents held still.
+  elapsed = std::clamp(elapsed, 0, static_cast<int>(kHistory) - 1);
+  for (int e = 1; e < elapsed && !env_.done(); ++e) {
+    if (!take_step(sim::Actions{})) {
+      out.collision = true;
+      return out;
+    }
+    ++out.caught_up;
+  }
   const int k = env_.state().step;
   // Where each station is along the plan: the newest recent plan state it matches.
   int confirmed = k;
@@ -125,29 +157,20 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
     plan_intents(live, false, out);
     return out;
   }
-  if (out.lost_agent >= 0) {
+  if (out.lost_agent >= 0 || elapsed == 0) {
     plan_intents(live, false, out);  // the plan waits, re-sending what the stations should be doing
     return out;
   }
 
   // Time flows in the plan as on the cell (a running program does not wait): a station that trails
   // is waited for by a step in which the policy's agents hold still.
-  const sim::CellState before = env_.state();
   sim::Actions actions{};
   out.held = out.lag >= kMaxLag;
-  if (!out.held) controller.decide(params_, env_.job(), before, actions);
-  (void)sim::shield_actions(params_, env_.job(), before, actions);
-  (void)env_.step(actions);
-  if (env_.state().collided) {
-    // The plan's own collision check: the step is not taken and nothing moves.
-    env_.restore(env_.job(), before);
+  if (!out.held) controller.decide(params_, env_.job(), env_.state(), actions);
+  if (!take_step(actions)) {
     out.collision = true;
     return out;
   }
-  const sim::CellState& after = env_.state();
-  history_[static_cast<std::size_t>(after.step) % kHistory] = after;
-  oldest_ = std::max(oldest_, after.step - static_cast<int>(kHistory) + 1);
-  queue_events(before, after);
   out.advanced = true;
   plan_intents(live, true, out);
   return out;

@@ -190,6 +190,12 @@ class Cell {
   std::array<bool, sim::kAgentCount> seen_{};
   std::array<bool, sim::kAgentCount> op_requested_{};
   std::array<bool, sim::kAgentCount> read_pending_{};
+  // The stations' clocks when the plan was last re-based, and the job and plan steps then: the plan
+  // keeps the fastest station's clock from there.
+  std::array<std::uint64_t, sim::kAgentCount> clock_base_{};
+  int clock_base_job_step_ = 0;
+  int clock_base_plan_step_ = 0;
+  bool stepped_last_tick_ = false;  // the previous tick advanced the job (else the base is stale)
   bool step_in_flight_ = false;
   int pending_reads_ = 0;
   std::chrono::steady_clock::time_point read_started_{};
@@ -212,6 +218,7 @@ class Cell {
   std::uint64_t held_steps_ = 0;       // steps the policy's agents waited for a trailing station
   std::uint64_t plan_waits_ = 0;       // steps the plan waited for a station that matched none of its states
   std::uint64_t fallbacks_ = 0;
+  std::uint64_t catch_up_steps_ = 0;   // plan steps taken for station steps that passed without a tick
   std::vector<std::uint32_t> read_latency_us_;    // ring
   std::vector<std::uint32_t> decide_latency_us_;  // ring
   std::size_t read_latency_next_ = 0;

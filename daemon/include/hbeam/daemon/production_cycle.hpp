@@ -54,6 +54,7 @@ struct CycleStep {
   bool held = false;       ///< a step in which the policy's agents waited for a trailing station
   bool collision = false;  ///< the plan's step would collide: not taken, nothing commanded
   int lag = 0;             ///< plan steps the slowest station trails
+  int caught_up = 0;       ///< steps the plan took to catch up with the stations' clock
   int lost_agent = -1;     ///< a station that matches none of the plan's recent states, or -1
 };
 
@@ -68,11 +69,13 @@ class ProductionCycle {
   /// A cycle for job from state (validated by the Environment: throws std::invalid_argument).
   ProductionCycle(const sim::CellParams& params, const sim::Job& job, const sim::CellState& start);
 
-  /// Matches the reads and takes one plan step: with controller when the stations keep up, with the
-  /// policy's agents still when one trails by kMaxLag, none when one is lost. Returns the commands
-  /// and the confirmed events.
-  [[nodiscard]] CycleStep step(const std::array<StationView, sim::kAgentCount>& live,
-                               sim::Controller& controller) noexcept;
+  /// Follows the stations' clock: elapsed station steps passed since the last call. The plan first
+  /// takes the elapsed - 1 steps the cell ran without new commands (the policy's agents still), then
+  /// matches the reads and takes this step: with controller when the stations keep up, with the
+  /// policy's agents still when one trails by kMaxLag, none when one is lost or no station step
+  /// passed. Returns the commands and the confirmed events.
+  [[nodiscard]] CycleStep step(const std::array<StationView, sim::kAgentCount>& live, sim::Controller& controller,
+                               int elapsed = 1) noexcept;
   /// Re-bases the plan on the stations after a stop, a pause or a station restart: positions from the
   /// reads; a program the plan expects but a station no longer runs starts again.
   void resync(const std::array<StationView, sim::kAgentCount>& live) noexcept;
@@ -96,6 +99,7 @@ class ProductionCycle {
   void queue_events(const sim::CellState& before, const sim::CellState& after) noexcept;
   void plan_intents(const std::array<StationView, sim::kAgentCount>& live, bool new_step,
                     CycleStep& out) const noexcept;
+  [[nodiscard]] bool take_step(const sim::Actions& actions) noexcept;
 
   sim::CellParams params_;
   sim::Environment env_;
