@@ -371,7 +371,8 @@ std::string live_section(const LiveRunInfo& info, const std::vector<LiveSchedule
         "into `results.md`. Change the program, not this section.\n\n"
      << "- Command: `" << info.command << "`\n"
      << "- Run: started " << info.started_utc << " on " << info.machine << "; it took "
-     << sprint("%.1f min", info.wall_seconds / 60.0) << ".\n"
+     << sprint("%.1f min", info.wall_seconds / 60.0) << (info.hbeamd.empty() ? "" : "; hbeamd: `" + info.hbeamd + "`")
+     << ".\n"
      << "- How: for each scheduler a fresh `hbeamd --emulate --controller C --time-scale "
      << sprint("%g", info.time_scale)
      << "` (five emulated stations reached over loopback TCP, ephemeral ports, its own record). Each job is sent "

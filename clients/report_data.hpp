@@ -173,6 +173,7 @@ struct LiveRunInfo {
   std::string command;            ///< The command line.
   std::string started_utc;        ///< When it started, ISO 8601 UTC.
   std::string machine;            ///< CPUs and load when it started, in words.
+  std::string hbeamd;             ///< The hbeamd executable run.
   double time_scale = 1.0;        ///< hbeamd --time-scale.
   std::size_t min_plates = 0;     ///< Fewest plates.
   std::size_t max_plates = 0;     ///< Most plates.

@@ -355,6 +355,7 @@ int run_live_report(const LiveSettings& settings, const sim::CellParams& params)
   info.command = settings.command;
   info.started_utc = utc_now();
   info.machine = machine_text();
+  info.hbeamd = settings.hbeamd.string();
   info.time_scale = settings.time_scale;
   info.min_plates = settings.min_plates;
   info.max_plates = settings.max_plates;
