@@ -59,7 +59,8 @@ Candidate model_candidate(const std::string& key, const fs::path& path) {
   Candidate c;
   c.scheduler.key = key;
   c.scheduler.display = display_name(key);
-  c.scheduler.controller = fs::absolute(path).lexically_normal().string();
+  // hbeamd runs in this directory: the path as given reads the same there and in the report.
+  c.scheduler.controller = path.lexically_normal().string();
   try {
     c.factory = cli::model_factory(path);  // named by its algorithm, as hbeamd names it in the record
   } catch (const std::exception& e) {
@@ -355,7 +356,9 @@ int run_live_report(const LiveSettings& settings, const sim::CellParams& params)
   info.command = settings.command;
   info.started_utc = utc_now();
   info.machine = machine_text();
-  info.hbeamd = settings.hbeamd.string();
+  std::error_code ec;
+  info.hbeamd = fs::proximate(settings.hbeamd, ec).string();
+  if (ec) info.hbeamd = settings.hbeamd.string();
   info.time_scale = settings.time_scale;
   info.min_plates = settings.min_plates;
   info.max_plates = settings.max_plates;
@@ -454,7 +457,6 @@ int run_live_report(const LiveSettings& settings, const sim::CellParams& params)
   std::cerr << "hbeam-report: wrote " << (settings.out_dir / "results_live.md").string()
             << (fs::exists(md) ? " and its section in " + md.string() : std::string()) << "\n";
   if (temporary && !any_failed) {
-    std::error_code ec;
     fs::remove_all(work, ec);
   } else {
     std::cerr << "hbeam-report: the daemons' records and logs are in " << work.string() << "\n";
