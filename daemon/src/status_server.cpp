@@ -57,6 +57,15 @@ struct StatusServer::Core : std::enable_shared_from_this<StatusServer::Core> {
 
 namespace {
 
+// Requests queued on one connection at most (being answered, or answered and waiting for an earlier one).
+constexpr std::size_t kMaxQueued = 8;
+
+// One request line and its reply; replies leave in the order of their lines.
+struct Slot {
+  std::string text;  // the reply, once done
+  bool done = false;
+};
+
 class Session : public std::enable_shared_from_this<Session> {
  public:
   Session(tcp::socket socket, const std::shared_ptr<StatusServer::Core>& core, Lane lane)
@@ -117,7 +126,7 @@ class Session : public std::enable_shared_from_this<Session> {
       auto c = self->core_.lock();
       if (!c) return self->close();
       if (self->reserve()) {
-        if (self->awaiting_ || self->done_) return self->close();
+        if (self->done_ || !self->slots_.empty()) return self->close();
         return self->finish(error_reply("too many status clients (max " + std::to_string(c->options.max_clients) +
                                         "): this connection may send one estop or status line, at once"));
       }
@@ -154,7 +163,8 @@ class Session : public std::enable_shared_from_this<Session> {
   }
 
   void read() {
-    if (closed_ || reading_ || awaiting_ || done_) return;
+    // A client that pipelines more requests than kMaxQueued behind a slow one waits: memory stays bounded.
+    if (closed_ || reading_ || done_ || slots_.size() >= kMaxQueued) return;
     reading_ = true;
     socket_.async_read_some(asio::buffer(rx_), [self = shared_from_this()](const boost::system::error_code& ec,
                                                                           std::size_t n) {
@@ -169,33 +179,31 @@ class Session : public std::enable_shared_from_this<Session> {
     });
   }
 
-  // Frames lines and answers them in order; stops at a request answered later, keeping the rest.
+  // Frames lines and answers them in order.
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    in_consume_ = true;
-    while (!closed_ && !done_ && !awaiting_) {
+    while (!closed_ && !done_) {
       const LineFramer::Result r = framer_.next(data);
       if (r == LineFramer::Result::kNeedMore) break;
       ++lines_;
       if (r == LineFramer::Result::kTooLong) {
-        respond(error_reply("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
+        push_answered(error_reply("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
         continue;
       }
       if (r == LineFramer::Result::kNulByte) {
-        respond(error_reply("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
-                            "): refused"));
+        push_answered(error_reply("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
+                                  "): refused"));
         continue;
       }
       if (framer_.line().empty()) continue;  // not a request: the idle deadline keeps running
-      dispatch(*core, framer_.line());
+      admit(*core, framer_.line());
     }
-    in_consume_ = false;
-    if (awaiting_) stash_.assign(data);
+    pump();
     update_line_deadline();
   }
 
-  void dispatch(StatusServer::Core& core, const std::string& line) {
+  void admit(StatusServer::Core& core, const std::string& line) {
     if (reserve()) {
       const std::string cmd = command_of(line);
       if (cmd != "estop" && cmd != "status")
@@ -208,33 +216,58 @@ class Session : public std::enable_shared_from_this<Session> {
       arm_idle();
     }
     ++core.counters.requests;
-    awaiting_ = true;
+    auto slot = std::make_shared<Slot>();
+    slots_.push_back(slot);
+    // Carried out as read, in line order; only the replies wait for those before them. So a stop never
+    // waits behind a request still being answered (a history page on the reader's thread).
+    dispatch(core, slot, line);
+  }
+
+  void push_answered(const json& reply) {
+    auto slot = std::make_shared<Slot>();
+    slot->done = true;
+    slot->text = to_text(reply);
+    slots_.push_back(std::move(slot));
+  }
+
+  void dispatch(StatusServer::Core& core, const std::shared_ptr<Slot>& slot, const std::string& line) {
     std::weak_ptr<Session> weak = weak_from_this();
-    core.handler(line, peer_, Reply([weak](std::string text) {
-      if (auto self = weak.lock()) self->on_reply(std::move(text));
+    std::weak_ptr<Slot> weak_slot = slot;
+    core.handler(line, peer_, Reply([weak, weak_slot](std::string text) {
+      auto self = weak.lock();
+      auto s = weak_slot.lock();
+      if (!self || !s || s->done || self->closed_) return;
+      s->done = true;
+      s->text = std::move(text);
+      self->pump();
+      self->read();  // the queue may have room again
     }));
   }
 
-  void on_reply(std::string text) {
-    if (closed_ || !awaiting_) return;
-    awaiting_ = false;
-    if (done_) {
-      close_after_write_ = true;
-      return respond_text(std::move(text));
+  // Sends the replies that are ready, in the order of their lines.
+  void pump() {
+    if (in_pump_) return;
+    auto core = core_.lock();
+    if (!core) return close();
+    in_pump_ = true;
+    while (!closed_ && !slots_.empty()) {
+      const std::shared_ptr<Slot> front = slots_.front();
+      if (!front->done) break;  // answered later: its reply comes back through pump()
+      respond_text(std::move(front->text));
+      slots_.pop_front();
     }
-    respond_text(std::move(text));
-    if (in_consume_) return;  // consume() goes on by itself
-    std::string rest = std::move(stash_);
-    stash_.clear();
-    consume(rest);
-    read();
+    in_pump_ = false;
+    if (done_ && slots_.empty() && !closed_) {
+      close_after_write_ = true;  // the last reply is queued: close once it is written
+      if (!writing_) write();
+    }
   }
 
-  // The last reply of this connection: written, then the connection closes.
+  // The last reply of this connection (after those still due): written, then the connection closes.
   void finish(const json& reply) {
     done_ = true;
-    close_after_write_ = true;
-    respond(reply);
+    push_answered(reply);
+    pump();
   }
 
   void respond(const json& reply) { respond_text(to_text(reply)); }
@@ -289,14 +322,13 @@ class Session : public std::enable_shared_from_this<Session> {
   LineFramer framer_;
   Lane lane_;
   std::uint64_t reserve_id_ = 0;
-  std::string stash_;  // bytes read after a request still being answered
+  std::deque<std::shared_ptr<Slot>> slots_;  // requests in line order, answered or not
   std::deque<std::string> out_;
   std::size_t queued_bytes_ = 0;
   std::uint64_t lines_ = 0;  // lines ended so far (tells the line deadline which line it was for)
   bool line_armed_ = false;
   bool reading_ = false;
-  bool awaiting_ = false;   // a request is being answered
-  bool in_consume_ = false;
+  bool in_pump_ = false;
   bool done_ = false;       // no more lines will be read
   bool served_ = false;     // reserve lane: its line was served
   bool close_after_write_ = false;

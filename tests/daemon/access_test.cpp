@@ -257,13 +257,15 @@ class ServerThread {
 /// A StatusServer alone, answering {"cmd": X} with {"ok": true, "cmd": X} (and parse errors as errors).
 class StatusHarness {
  public:
-  explicit StatusHarness(StatusServer::Options o) {
-    server_ = std::make_unique<StatusServer>(t_.io(), loopback(0), o, [](std::string_view line, const std::string&,
-                                                                          Reply reply) {
-      const json req = json::parse(line, nullptr, false);
-      if (!req.is_object() || !req.contains("cmd")) return reply({{"ok", false}, {"error", "bad request"}});
-      reply({{"ok", true}, {"cmd", req["cmd"]}});
-    });
+  explicit StatusHarness(StatusServer::Options o, LineHandler handler = {}) {
+    if (!handler) {
+      handler = [](std::string_view line, const std::string&, Reply reply) {
+        const json req = json::parse(line, nullptr, false);
+        if (!req.is_object() || !req.contains("cmd")) return reply({{"ok", false}, {"error", "bad request"}});
+        reply({{"ok", true}, {"cmd", req["cmd"]}});
+      };
+    }
+    server_ = std::make_unique<StatusServer>(t_.io(), loopback(0), o, std::move(handler));
     port_ = server_->local_endpoint().port();
     t_.on([this] {
       server_->start();
@@ -290,7 +292,12 @@ class StatusHarness {
   std::uint16_t port_ = 0;
 };
 
-bool ok(const std::optional<json>& r) { return r && r->is_object() && r->value("ok", false); }
+// find, not json::value: GCC 12 reports -Wnull-dereference inside value() once inlined here.
+bool ok(const std::optional<json>& r) {
+  if (!r || !r->is_object()) return false;
+  const auto it = r->find("ok");
+  return it != r->end() && it->is_boolean() && it->get<bool>();
+}
 
 std::string error_of(const std::optional<json>& r) {
   if (!r || !r->is_object() || !r->contains("error") || !(*r)["error"].is_string()) return {};
@@ -468,10 +475,43 @@ TEST(StatusAccess, NulByteInALineIsAnError) {
   ASSERT_TRUE(c.send(std::string("{\"cmd\":\"status\"}\0{\"cmd\":\"job.start\"}\n", 37)));
   const auto r = c.message();
   ASSERT_TRUE(r);
-  EXPECT_FALSE(r->value("ok", true));
+  EXPECT_FALSE(ok(r));
   EXPECT_NE(error_of(r).find("NUL"), std::string::npos) << r->dump();
   ASSERT_TRUE(c.send("{\"cmd\":\"status\"}\n"));  // the connection is still usable
   EXPECT_TRUE(ok(c.message()));
+}
+
+TEST(StatusAccess, AStopBehindARequestStillBeingAnsweredIsCarriedOutAtOnceAndAnsweredInOrder) {
+  // "slow" is answered only when the test says so (a history page on the reader's thread, say).
+  std::vector<std::string> handled;  // server thread only
+  std::optional<Reply> held;
+  StatusHarness h(StatusServer::Options{}, [&](std::string_view line, const std::string&, Reply reply) {
+    const json req = json::parse(line, nullptr, false);
+    const auto it = req.is_object() ? req.find("cmd") : req.end();
+    const std::string cmd = it != req.end() && it->is_string() ? it->get<std::string>() : std::string();
+    handled.push_back(cmd);
+    if (cmd == "slow") {
+      held = std::move(reply);
+      return;
+    }
+    reply({{"ok", true}, {"cmd", cmd}});
+  });
+  Conn c;
+  ASSERT_TRUE(c.connect(h.port()));
+  ASSERT_TRUE(c.send("{\"cmd\":\"slow\"}\n{\"cmd\":\"estop\"}\n"));
+  // The estop is carried out while "slow" is still unanswered.
+  ASSERT_TRUE(h.thread().wait_for([&] { return handled.size() == 2 && held.has_value(); }));
+  EXPECT_EQ(h.thread().on([&] { return handled; }), (std::vector<std::string>{"slow", "estop"}));
+  h.thread().on([&] {
+    (*held)({{"ok", true}, {"cmd", "slow"}});
+    return 0;
+  });
+  // The replies keep the order of their lines.
+  const auto first = c.message();
+  const auto second = c.message();
+  ASSERT_TRUE(first && second);
+  EXPECT_EQ((*first)["cmd"], "slow");
+  EXPECT_EQ((*second)["cmd"], "estop");
 }
 
 TEST(StatusAccess, AcceptBacksOffWhenDescriptorsRunOut) {
