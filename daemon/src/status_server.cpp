@@ -188,12 +188,12 @@ class Session : public std::enable_shared_from_this<Session> {
       if (r == LineFramer::Result::kNeedMore) break;
       ++lines_;
       if (r == LineFramer::Result::kTooLong) {
-        push_answered(error_reply("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
+        refuse_line(error_reply("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
         continue;
       }
       if (r == LineFramer::Result::kNulByte) {
-        push_answered(error_reply("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
-                                  "): refused"));
+        refuse_line(error_reply("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
+                                "): refused"));
         continue;
       }
       if (framer_.line().empty()) continue;  // not a request: the idle deadline keeps running
@@ -221,6 +221,12 @@ class Session : public std::enable_shared_from_this<Session> {
     // Carried out as read, in line order; only the replies wait for those before them. So a stop never
     // waits behind a request still being answered (a history page on the reader's thread).
     dispatch(core, slot, line);
+  }
+
+  // A line that is not a request: an error reply; the reserve lane's one line is then used up.
+  void refuse_line(const json& reply) {
+    if (reserve()) return finish(reply);
+    push_answered(reply);
   }
 
   void push_answered(const json& reply) {
