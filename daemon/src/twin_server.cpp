@@ -187,14 +187,12 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
       if (r == LineFramer::Result::kNeedMore) break;
       ++lines_;
       if (r == LineFramer::Result::kTooLong) {
-        ++core->counters.errors;
-        push_event(make_message(error_line("line too long (max " + std::to_string(framer_.max_line()) + " bytes)")));
+        refuse_line(*core, error_line("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
         continue;
       }
       if (r == LineFramer::Result::kNulByte) {
-        ++core->counters.errors;
-        push_event(make_message(error_line("line holds a NUL byte (at byte " +
-                                           std::to_string(framer_.line().find('\0')) + "): refused")));
+        refuse_line(*core, error_line("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
+                                      "): refused"));
         continue;
       }
       if (!framer_.line().empty()) handle(*core, framer_.line());
@@ -225,6 +223,13 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
       self->finish(error_line("line not finished within " + std::to_string(c->options.line_timeout.count()) +
                               " ms of its first byte"));
     });
+  }
+
+  // A line that is not a message: an error line; the reserve lane's one line is then used up.
+  void refuse_line(TwinServer::Core& core, const json& error) {
+    ++core.counters.errors;
+    if (lane_ == Lane::kReserve) return finish(error);
+    push_event(make_message(error));
   }
 
   // The last message to this client: written, then the connection closes.
