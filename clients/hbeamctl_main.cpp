@@ -6,6 +6,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -440,6 +441,37 @@ int wait_for_job(Connection& c, const Options& o, std::int64_t job_id) {
   }
 }
 
+/// Sends an estop, on a new connection each try, until it is acknowledged or the deadline passes: a
+/// flood of connections can close one on the daemon's reserve lane, and a stop is worth repeating (a
+/// second one on a latched fault changes nothing).
+int send_estop(const Options& o, const json& req, std::chrono::milliseconds timeout) {
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  std::string error = "no attempt";
+  for (int attempt = 0; attempt == 0 || std::chrono::steady_clock::now() < end; ++attempt) {
+    if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
+    Connection c(std::max(left, std::chrono::milliseconds(200)));
+    if (!c.connect(o.host, o.port)) {
+      error = c.error();
+      continue;
+    }
+    const auto reply = c.request(req);
+    if (!reply) {
+      error = c.error();
+      continue;
+    }
+    if (o.json) std::cout << reply->dump() << "\n";
+    if (!(*reply)["ok"].get<bool>()) {
+      std::fprintf(stderr, "hbeamctl: estop: %s\n", str(reply->value("error", json("unknown error"))).c_str());
+      return kExitErrorReply;
+    }
+    if (!o.json) std::printf("estop: ok (all motion stopped, fault latched)\n");
+    return 0;
+  }
+  std::fprintf(stderr, "hbeamctl: estop not acknowledged: %s\n", error.c_str());
+  return kExitNoDaemon;
+}
+
 int run(const Options& o) {
   const std::vector<std::string>& w = o.words;
   const std::string& cmd = w[0];
@@ -494,7 +526,9 @@ int run(const Options& o) {
     req["token"] = *token;
   }
 
-  Connection c(std::chrono::milliseconds(static_cast<std::int64_t>(o.timeout_s * 1000.0)));
+  const auto timeout = std::chrono::milliseconds(static_cast<std::int64_t>(o.timeout_s * 1000.0));
+  if (cmd == "estop") return send_estop(o, req, timeout);
+  Connection c(timeout);
   if (!c.connect(o.host, o.port)) {
     std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
     return kExitNoDaemon;

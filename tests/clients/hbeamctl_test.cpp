@@ -193,6 +193,19 @@ TEST_F(HbeamctlTest, HistoryPagesThroughEveryJob) {
   EXPECT_NE(r.out.find("planner"), std::string::npos);
 }
 
+TEST_F(HbeamctlTest, EstopNeedsNoToken) {
+  // No token file at all: a stop button anyone who reaches the daemon may press.
+  const CtlRun r = hbeamctl(dir_, {"--port", std::to_string(daemon_->status_port()), "--token-file",
+                                   dir_.file("missing.token"), "estop", "guard door open"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("estop: ok"), std::string::npos) << r.out;
+  const CtlRun s = hbeamctl(dir_, with({"status", "--json"}));
+  const json j = json::parse(s.out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << s.out;
+  EXPECT_EQ(j["result"]["state"], "fault");
+  EXPECT_NE(j["result"]["fault"]["message"].get<std::string>().find("guard door open"), std::string::npos);
+}
+
 TEST_F(HbeamctlTest, ErrorsGiveNonZeroExits) {
   // An error reply from the daemon: no fault to reset.
   CtlRun r = hbeamctl(dir_, with({"reset"}));
