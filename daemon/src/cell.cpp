@@ -26,6 +26,7 @@ constexpr int kLostLimit = 20;            // steps a station may follow no plan 
 constexpr int kStallMargin = 50;          // steps past the lookahead's next plate event
 constexpr int kStallLimit = 400;          // steps without a plate event, whatever was predicted
 constexpr std::chrono::milliseconds kPlanningLimit{2000};  // wall time for the start prediction
+constexpr std::chrono::seconds kCheckpointEvery{1};        // wall time between progress checkpoints
 
 std::uint32_t micros_since(Clock::time_point t0) {
   const auto us = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - t0).count();
@@ -96,6 +97,7 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
       spdlog::warn("controller: model '{}' cannot be used ({}); the planner decides", config.model, e.what());
     }
   }
+  record_.set_cell_clock(config.cell.dt, config.time_scale);
   controller_ = make_controller(primary_kind_);
   if (primary_kind_ != ControllerKind::kModel) spdlog::info("controller: {}", controller_->name());
   lookahead_ = std::make_unique<LookaheadWorker>(io.get_executor(), config.cell, make_controller(primary_kind_),
@@ -154,11 +156,20 @@ void Cell::start() {
     j.plates = plates;
     j.last_event_step = j.step;
     // A restart never moves a robot by itself: the job waits, paused, for an operator's resume.
+    if (auto ec = record_.note_restart(j.id, j.step))
+      spdlog::error("job {}: cannot record the restart: {}", j.id, ec.message());
     spdlog::warn("job {}: found unfinished in the record ({} of {} plates done); paused until job.resume", j.id,
                  j.plates_done, j.job.size());
     (void)record_.add_event(j.id, "job.restart", -1, json{{"plates_done", j.plates_done}}.dump());
     job_ = std::move(j);
     mode_ = Mode::kPaused;
+  }
+  // A stop survives the restart: the cell comes up in it and needs reset (and resume for a job).
+  if (auto stop = record_.latched_stop()) {
+    mode_before_fault_ = mode_;
+    mode_ = Mode::kFault;
+    fault_ = stop->to_json();
+    spdlog::warn("FAULT {} (latched before the restart): {}: reset, then job.resume", stop->code, stop->message);
   }
   next_tick_ = Clock::now();
   schedule_tick();
@@ -362,6 +373,11 @@ void Cell::advance_job() {
   // Cell time: the station steps that passed.
   const int before = j.step;
   j.step = std::max(j.step, clock_base_job_step_ + clock + 1);
+  if (Clock::now() - j.checkpointed_at >= kCheckpointEvery) {
+    j.checkpointed_at = Clock::now();
+    if (auto ec = record_.record_job_progress(j.id, j.step))
+      spdlog::warn("job {}: cannot checkpoint its progress: {}", j.id, ec.message());
+  }
   if (j.step / kLookaheadEverySteps != before / kLookaheadEverySteps) request_lookahead(false);
   if (j.step >= params.max_steps) {
     spdlog::error("job {}: not done in {} steps", j.id, params.max_steps);
@@ -415,7 +431,8 @@ void Cell::supervise(const CycleStep& r) {
   // A station that follows none of the plan's recent states: its command was lost or refused, or it
   // cannot move as planned. The plan waits for it a while, then the cell stops, naming it.
   if (r.lost_agent >= 0) {
-    if (++j.lost_steps > kLostLimit) {
+    stepped_last_tick_ = false;  // the plan waits: the stations' clock is counted afresh after
+    if (++j.lost_steps > kLostLimit + j.cycle->resync_travel_steps()) {
       const auto a = static_cast<std::size_t>(r.lost_agent);
       const sim::CellState& s = j.cycle->state();
       const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
@@ -524,15 +541,25 @@ void Cell::finish_job(bool success) {
   const double dev = j.predicted_steps > 0
                          ? 100.0 * (static_cast<double>(j.step) - j.predicted_steps) / j.predicted_steps
                          : 0.0;
+  // The record's makespan counts downtime and restarts too; report the same figure.
+  int makespan = j.step;
+  json truth = json::object();
+  if (auto row = record_.job(j.id)) {
+    makespan = row->makespan_steps > 0 ? row->makespan_steps : j.step;
+    truth = {{"active_steps", row->active_steps ? json(*row->active_steps) : json(nullptr)},
+             {"downtime_steps", row->downtime_steps ? json(*row->downtime_steps) : json(nullptr)},
+             {"restarts", row->restarts}};
+  }
   last_job_ = {{"id", j.id},
                {"status", status},
-               {"makespan_steps", j.step},
-               {"makespan_s", j.step * config_.cell.dt},
+               {"makespan_steps", makespan},
+               {"makespan_s", makespan * config_.cell.dt},
                {"lb_steps", j.lb_steps},
                {"predicted_steps", j.predicted_steps},
                {"predicted_error_pct", dev},
                {"plates", j.job.size()},
                {"controller", controller_->name()}};
+  last_job_.update(truth);
   (void)record_.add_event(j.id, "job." + status, -1, last_job_.dump());
   spdlog::info("job {} {}: makespan {} steps (LB {}, predicted {}, {:+.2f}%)", j.id, status, j.step, j.lb_steps,
                j.predicted_steps, dev);
@@ -647,6 +674,9 @@ CommandReply Cell::pause() {
   if (mode_ != Mode::kRunning || !job_) return CommandReply::failure("no running job");
   mode_ = Mode::kPaused;
   stop_all(true);
+  // Persisted before it is acknowledged: a restart comes up paused too.
+  if (auto ec = record_.set_job_paused(job_->id, true, "pause"))
+    spdlog::error("job {}: cannot record the pause: {}", job_->id, ec.message());
   (void)record_.add_event(job_->id, "job.pause", -1, "");
   emit({{"event", "job.pause"}, {"job", job_->id}});
   return CommandReply::success();
@@ -657,6 +687,10 @@ CommandReply Cell::resume() {
   if (mode_ == Mode::kRunning) return CommandReply::failure("already running");
   if (mode_ == Mode::kIdle) return CommandReply::failure("no paused job");
   if (auto why = not_ready_reason()) return CommandReply::failure("cannot resume: " + *why);
+  if (job_) {
+    if (auto ec = record_.set_job_paused(job_->id, false))
+      return CommandReply::failure("cannot record the resume: " + ec.message());
+  }
   mode_ = Mode::kRunning;
   set_operational_all();
   if (job_) {
@@ -717,7 +751,8 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
   ++faults_by_kind_[code];
   std::int64_t id = 0;
   const std::int64_t job = job_ ? job_->id : 0;
-  if (auto ec = record_.add_fault(job, code, message, id)) spdlog::error("cannot record the fault: {}", ec.message());
+  // The fault row and the job's stop in one transaction, before anything is acknowledged.
+  if (auto ec = record_.record_stop(job, code, message, id)) spdlog::error("cannot record the fault: {}", ec.message());
   fault_ = {{"id", id}, {"code", code}, {"message", message}};
   spdlog::error("FAULT {}: {}: all motion stopped", code, message);
   emit({{"event", "fault"}, {"code", code}, {"message", message}, {"job", job}});
@@ -777,6 +812,11 @@ void Cell::emit(json event) {
 }
 
 void Cell::shutdown(std::function<void()> done) {
+  // A job stopped by the shutdown waits for a resume after the restart (the record pauses it).
+  if (job_ && mode_ == Mode::kRunning) {
+    if (auto ec = record_.set_job_paused(job_->id, true, "shutdown"))
+      spdlog::error("job {}: cannot record the shutdown stop: {}", job_->id, ec.message());
+  }
   stopping_ = true;
   timer_.cancel();
   auto remaining = std::make_shared<int>(0);

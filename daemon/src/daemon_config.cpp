@@ -259,11 +259,10 @@ std::chrono::nanoseconds DaemonConfig::step_period() const noexcept {
 json DaemonConfig::to_json() const {
   json st = json::object();
   for (const auto& s : stations) st[s.name] = {{"host", s.host}, {"port", s.port}, {"id", s.id}};
-  return {{"stations", st},
+  json out = {{"stations", st},
           {"emulate", emulate},
           {"time_scale", time_scale},
           {"model", model},
-          {"controller", controller},
           {"bind", bind},
           {"status_port", status_port},
           {"twin_port", twin_port},
@@ -288,6 +287,8 @@ json DaemonConfig::to_json() const {
           {"web_max_clients", web_max_clients},
           {"web_hosts", web_hosts},
           {"twin_remote_alerts", twin_remote_alerts}};
+  if (!controller.empty()) out["controller"] = controller;  // empty: the default, which has no spelling
+  return out;
 }
 
 const char* usage() noexcept {

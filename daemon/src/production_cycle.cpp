@@ -39,8 +39,16 @@ std::pair<p::ProgramKind, int> ProductionCycle::expected_program(const sim::Cell
 bool ProductionCycle::matches(const sim::CellState& s, std::size_t agent, const StationView& v) const noexcept {
   const auto [kind, steps] = expected_program(params_, s, agent);
   const bool exact = std::abs(v.y - s.y[agent]) <= kSamePosition;
-  if (kind != p::ProgramKind::kNone && steps >= 1)
-    return v.program == kind && v.program_step == steps && exact;
+  // A survivor of a resync runs its own program to its end: any step of it, or done.
+  if (excused_[agent] && kind != p::ProgramKind::kNone)
+    return exact && (v.program == kind || v.program == p::ProgramKind::kNone);
+  if (kind != p::ProgramKind::kNone && steps >= 1) {
+    if (!exact) return false;
+    // A program runs on the station's clock, which may be a step ahead of the plan's reading of it.
+    const int total = kind == p::ProgramKind::kGrip ? params_.grip_steps : params_.rivet_weld_steps;
+    if (v.program == kind) return v.program_step == steps || v.program_step == steps + 1;
+    return v.program == p::ProgramKind::kNone && steps + 1 >= total;
+  }
   // At the plan's position, or inside its arrival window and closing in (the snap is the station's:
   // a program that follows an arrival starts in the window and lands the base on the target).
   if (v.program == p::ProgramKind::kNone)
@@ -69,6 +77,7 @@ void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCoun
     StationIntent& intent = out.intents[a];
     const auto [kind, steps] = expected_program(params_, s, a);
     if (kind != p::ProgramKind::kNone && steps >= 1) {
+      if (excused_[a]) continue;  // its own program, still running or done
       // A program is sent once, in the plan step it starts; again while the plan waits at that step
       // and the station shows none (a lost request; a second one while it runs is refused as busy).
       if (steps == 1 && (new_step || live[a].program == p::ProgramKind::kNone)) {
@@ -99,6 +108,8 @@ bool ProductionCycle::take_step(const sim::Actions& actions) noexcept {
     return false;
   }
   const sim::CellState& after = env_.state();
+  for (std::size_t a = 0; a < sim::kAgentCount; ++a)
+    if (expected_program(params_, after, a).first == p::ProgramKind::kNone) excused_[a] = false;
   history_[static_cast<std::size_t>(after.step) % kHistory] = after;
   oldest_ = std::max(oldest_, after.step - static_cast<int>(kHistory) + 1);
   queue_events(before, after);
@@ -136,6 +147,7 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
     }
   }
   out.lag = confirmed < 0 ? k - oldest_ : k - confirmed;
+  if (out.lost_agent < 0) travel_steps_ = 0;
 
   // Events the stations have all reached, in plan order.
   std::size_t released = 0;
@@ -179,15 +191,40 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
 void ProductionCycle::resync(const std::array<StationView, sim::kAgentCount>& live) noexcept {
   sim::CellState s = env_.state();
   if (s.done) return;
+  travel_steps_ = 0;
   for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
-    // An agent in a timed phase keeps the plan's position (the plate, or home): it is sent there.
-    if (expected_program(params_, s, a).first == p::ProgramKind::kNone) s.y[a] = live[a].y;
+    // An agent in a timed phase keeps the plan's position (the plate, or home): it is sent there
+    // and the plan waits for it (a restarted station may be anywhere).
+    if (expected_program(params_, s, a).first == p::ProgramKind::kNone) {
+      s.y[a] = live[a].y;
+    } else {
+      travel_steps_ = std::max(travel_steps_, sim::steps_to_arrive(params_, s.y[a] - live[a].y,
+                                                                   sim::step_length(params_, a)));
+    }
   }
-  // A program the plan is in: go on from where its station is; a lost one starts again.
-  const auto [kind, steps] = expected_program(params_, s, sim::kGripper);
-  if (kind != p::ProgramKind::kNone && steps >= 1) {
-    const StationView& g = live[sim::kGripper];
-    s.phase_steps = g.program == kind ? g.program_step : 0;
+  // A timed phase the plan is in goes on from where its stations are. When a station lost its
+  // program (it restarted), the phase starts again: that program runs again from its start, and a
+  // station still running its own (the mate of a cooperation) finishes it, excused from the plan's
+  // count, and is not sent it again. So a plate is riveted or welded again, never skipped.
+  excused_.fill(false);
+  int running_step = -1;
+  bool lost = false;
+  for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+    const auto [kind, steps] = expected_program(params_, s, a);
+    if (kind == p::ProgramKind::kNone || steps < 1) continue;
+    if (live[a].program == kind)
+      running_step = std::max(running_step, static_cast<int>(live[a].program_step));
+    else
+      lost = true;
+  }
+  if (lost) {
+    for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+      const auto [kind, steps] = expected_program(params_, s, a);
+      excused_[a] = kind != p::ProgramKind::kNone && steps >= 1 && live[a].program == kind;
+    }
+    s.phase_steps = 0;
+  } else if (running_step >= 0) {
+    s.phase_steps = running_step;
   }
   try {
     env_.restore(env_.job(), s);

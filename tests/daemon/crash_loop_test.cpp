@@ -86,7 +86,14 @@ TEST(CrashLoop, SigkillAtRandomPointsOfOneJobLosesNothingAndDoublesNothing) {
     const std::size_t left = static_cast<std::size_t>(kPlates) - plates_done(db);
     const int delay = left <= 2 ? narrow(rng) : wide(rng);
     Process p(args_for(dir), dir.file("log" + std::to_string(kills)));
-    std::this_thread::sleep_for(std::chrono::milliseconds(delay));
+    // The restarted cell waits, paused, for the operator: resumed as soon as it can be, then killed
+    // delay ms after the spawn (at once when the resume took longer).
+    const auto spawned = Clock::now();
+    if (const auto port = p.status_port(10s)) {
+      LineClient c;
+      if (c.connect(*port)) (void)test::resume_when_ready(c, read_token(dir), 5s);
+    }
+    std::this_thread::sleep_until(spawned + std::chrono::milliseconds(delay));
     p.signal(SIGKILL);
     const auto code = p.wait_exit(10s);
     ASSERT_TRUE(code) << "hbeamd did not die";
@@ -101,6 +108,11 @@ TEST(CrashLoop, SigkillAtRandomPointsOfOneJobLosesNothingAndDoublesNothing) {
   Process p(args_for(dir), dir.file("log-final"));
   const auto port = p.status_port(20s);
   ASSERT_TRUE(port) << p.log();
+  {
+    LineClient c;
+    ASSERT_TRUE(c.connect(*port));
+    ASSERT_TRUE(test::resume_when_ready(c, read_token(dir), 20s)) << p.log();
+  }
   const auto end = Clock::now() + 30s;
   while (job_status(db) != "done" && Clock::now() < end) std::this_thread::sleep_for(20ms);
   ASSERT_EQ(job_status(db), "done") << p.log();

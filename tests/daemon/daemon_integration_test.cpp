@@ -202,7 +202,27 @@ TEST(DaemonIntegration, RestartResumesFromTheRecordWithoutRedoingAPlate) {
     RunningDaemon d(cfg);
     LineClient c;
     ASSERT_TRUE(c.connect(d->status_port()));
-    auto s = wait_status(c, idle_with_done_job, 90s);
+    // The restart comes up paused, every station held, until an operator resumes.
+    auto s = wait_status(
+        c,
+        [](const json& x) {
+          if (x["state"] != "paused") return false;
+          for (const auto& rb : x["robots"])
+            if (rb["link"] != "up" || rb["state"] != "SAFE") return false;
+          return true;
+        },
+        20s);
+    ASSERT_TRUE(s && (*s)["state"] == "paused") << (s ? s->dump() : "");
+    std::this_thread::sleep_for(300ms);
+    const auto still = c.request({{"cmd", "status"}});
+    ASSERT_TRUE(still);
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+      EXPECT_EQ((*still)["result"]["robots"][i]["y"], (*s)["robots"][i]["y"]) << "robot " << i << " moved";
+      EXPECT_EQ((*still)["result"]["robots"][i]["state"], "SAFE") << i;
+    }
+    EXPECT_EQ((*still)["result"]["job"]["plates_done"], (*s)["job"]["plates_done"]);
+    ASSERT_TRUE(test::resume_when_ready(c, d->token(), 20s));
+    s = wait_status(c, idle_with_done_job, 90s);
     ASSERT_TRUE(s);
     ASSERT_TRUE(idle_with_done_job(*s)) << s->dump();
     EXPECT_EQ((*s)["last_job"]["status"], "done");

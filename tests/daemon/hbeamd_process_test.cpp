@@ -92,6 +92,10 @@ TEST(HbeamdProcess, SigkillMidJobThenRestartResumesFromTheRecord) {
   ASSERT_TRUE(port) << p.log();
   LineClient c;
   ASSERT_TRUE(c.connect(*port));
+  // No motion until an operator resumes the job the kill interrupted.
+  auto paused = wait_status(c, [](const json& x) { return x["state"] == "paused"; }, 20s);
+  ASSERT_TRUE(paused && (*paused)["state"] == "paused") << p.log();
+  ASSERT_TRUE(test::resume_when_ready(c, read_token(dir), 20s)) << p.log();
   auto s = wait_status(c, [](const json& x) { return x["state"] == "idle" && x["last_job"].is_object(); }, 90s);
   ASSERT_TRUE(s && (*s)["last_job"].is_object()) << p.log();
   EXPECT_EQ((*s)["last_job"]["status"], "done");

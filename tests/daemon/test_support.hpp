@@ -145,4 +145,18 @@ std::optional<nlohmann::json> wait_status(LineClient& c, Pred pred, std::chrono:
   return last;
 }
 
+/// After a restart the cell waits for an operator: sends job.resume with the token until the cell
+/// accepts it (it refuses while a link is still down) or the deadline passes; true when accepted.
+inline bool resume_when_ready(LineClient& c, const std::string& token, std::chrono::seconds deadline) {
+  const auto end = std::chrono::steady_clock::now() + deadline;
+  while (std::chrono::steady_clock::now() < end) {
+    auto r = c.request({{"cmd", "job.resume"}, {"token", token}});
+    if (!r) return false;
+    if ((*r).value("ok", false)) return true;
+    if ((*r).value("error", "").find("cannot resume") == std::string::npos) return false;  // not a wait
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return false;
+}
+
 }  // namespace hbeam::daemon::test

@@ -110,9 +110,11 @@ TEST_F(DispatcherTest, ProgramsAndTheirRefusals) {
   EXPECT_EQ(r.program, p::ProgramKind::kGrip);
   EXPECT_EQ(r.plate_id, 4U);
   EXPECT_EQ(r.total_steps, 10);
-  EXPECT_EQ(refused(p::MoveBaseRequest{1.0, 1.0}), p::ExceptionCode::kBusy);
   EXPECT_EQ(refused(p::RunProgramRequest{p::ProgramKind::kWeld, 4}), p::ExceptionCode::kBadPayload);
   EXPECT_EQ(refused(p::MoveBaseRequest{9.0, 1.0}), p::ExceptionCode::kOutOfRange);
+  // A move during the program is buffered behind it; then a second program is busy.
+  static_cast<void>(call(p::MoveBaseRequest{1.0, 1.0}));
+  EXPECT_EQ(refused(p::RunProgramRequest{p::ProgramKind::kGrip, 5}), p::ExceptionCode::kBusy);
   const p::StateReply s = call(p::ReadStateRequest{});
   EXPECT_EQ(s.program, p::ProgramKind::kGrip);
   EXPECT_EQ(s.plate_id, 4U);

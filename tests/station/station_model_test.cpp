@@ -264,29 +264,75 @@ TEST(Programs, RivetAndWeldLastTwentySteps) {
   EXPECT_EQ(w.joints(), kZeroPose);
 }
 
-TEST(Programs, BaseIsLockedDuringAProgram) {
+TEST(Programs, BaseIsLockedDuringAProgramAndAMoveWaitsForItsEnd) {
   StationModel g = gripper();
   make_operational(g);
   ASSERT_FALSE(g.move_base(2.0, 2.0));
   run(g, 10);  // at 2.0
   ASSERT_FALSE(g.run_program(ProgramKind::kRivet, 1));
-  EXPECT_EQ(g.move_base(0.0, 2.0), ExceptionCode::kBusy);
+  EXPECT_EQ(g.run_program(ProgramKind::kGrip, 2), ExceptionCode::kBusy);
+  EXPECT_FALSE(g.move_base(0.0, 2.0));  // buffered, as PLCopen's buffered mode
+  EXPECT_TRUE(g.move_buffered());
   EXPECT_EQ(g.run_program(ProgramKind::kGrip, 2), ExceptionCode::kBusy);
   for (int i = 0; i < 20; ++i) {
     run(g, 1);
-    EXPECT_EQ(g.base_y(), 2.0);
+    EXPECT_EQ(g.base_y(), 2.0) << "step " << i;
     EXPECT_EQ(g.base_velocity(), 0.0);
   }
-  EXPECT_FALSE(g.move_base(0.0, 2.0));  // free again
+  EXPECT_EQ(g.program(), ProgramKind::kNone);
+  EXPECT_EQ(g.target_y(), 0.0);  // the buffered move took over as the program ended
+  run(g, 1);
+  EXPECT_DOUBLE_EQ(g.base_y(), 1.8);  // and runs from the next step
 }
 
-TEST(Programs, NoProgramWhileTheBaseMoves) {
+TEST(Programs, StopDropsABufferedMoveAndAWaitingProgram) {
+  StationModel g = gripper();
+  make_operational(g);
+  ASSERT_FALSE(g.run_program(ProgramKind::kGrip, 1));
+  ASSERT_FALSE(g.move_base(3.0, 2.0));
+  ASSERT_FALSE(g.stop());
+  EXPECT_FALSE(g.move_buffered());
+  run(g, 20);
+  EXPECT_EQ(g.base_y(), 0.0);  // the stop dropped it
+  ASSERT_FALSE(g.move_base(3.0, 2.0));
+  ASSERT_FALSE(g.run_program(ProgramKind::kGrip, 2));
+  EXPECT_TRUE(g.program_waiting());
+  ASSERT_FALSE(g.request_state(StationState::kSafe));  // SAFE drops it too
+  EXPECT_FALSE(g.program_waiting());
+  ASSERT_FALSE(g.request_state(StationState::kOperational));
+  run(g, 20);
+  EXPECT_EQ(g.program(), ProgramKind::kNone);
+}
+
+TEST(Programs, AProgramWaitsForTheBaseAndStartsInThePositionWindow) {
   StationModel g = gripper();
   make_operational(g);
   ASSERT_FALSE(g.move_base(1.0, 2.0));
-  EXPECT_EQ(g.run_program(ProgramKind::kGrip, 1), ExceptionCode::kBusy);
-  run(g, 5);
-  EXPECT_FALSE(g.run_program(ProgramKind::kGrip, 1));
+  // 1.0 m at 0.2 m a step: after 4 steps the base is 0.2 m short, outside the 0.1 m window.
+  ASSERT_FALSE(g.run_program(ProgramKind::kGrip, 1));
+  EXPECT_TRUE(g.program_waiting());
+  EXPECT_EQ(g.move_base(0.5, 2.0), ExceptionCode::kBusy);  // the base is committed to the program
+  run(g, 4);
+  EXPECT_EQ(g.program(), ProgramKind::kNone);
+  EXPECT_TRUE(g.program_waiting());
+  run(g, 1);  // lands on 1.0: the program starts in that step, at step 0
+  EXPECT_EQ(g.base_y(), 1.0);
+  EXPECT_EQ(g.program(), ProgramKind::kGrip);
+  EXPECT_EQ(g.program_step(), 0);
+  run(g, 1);
+  EXPECT_EQ(g.program_step(), 1);
+}
+
+TEST(Programs, InsideTheWindowAProgramStartsAtOnceAndTheBaseLandsOnTheTarget) {
+  StationModel g = gripper();
+  make_operational(g);
+  ASSERT_FALSE(g.move_base(0.3, 2.0));
+  run(g, 1);  // 0.2, within 0.1 m of 0.3
+  ASSERT_FALSE(g.run_program(ProgramKind::kGrip, 1));
+  EXPECT_FALSE(g.program_waiting());
+  EXPECT_EQ(g.program(), ProgramKind::kGrip);
+  EXPECT_EQ(g.base_y(), 0.3);
+  EXPECT_FALSE(g.base_moving());
 }
 
 TEST(Programs, RoleDecidesWhoDoesWhat) {

@@ -137,6 +137,7 @@ class Cell {
     int lost_steps = 0;                     // consecutive steps a station matched no plan state
     bool resync = false;                    // re-base the plan on the stations at the next step
     std::chrono::steady_clock::time_point planning_since{};
+    std::chrono::steady_clock::time_point checkpointed_at{};
     std::uint64_t generation = 0;
   };
 

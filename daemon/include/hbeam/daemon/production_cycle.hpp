@@ -86,6 +86,8 @@ class ProductionCycle {
   [[nodiscard]] const sim::Job& job() const noexcept { return env_.job(); }
   /// True when the plan is over and every station has confirmed its last state.
   [[nodiscard]] bool finished() const noexcept { return finished_; }
+  /// Steps the last resync's stations need to reach their plan positions (0 once they match).
+  [[nodiscard]] int resync_travel_steps() const noexcept { return travel_steps_; }
   /// Plan steps taken.
   [[nodiscard]] int plan_step() const noexcept { return env_.state().step; }
 
@@ -107,6 +109,8 @@ class ProductionCycle {
   int oldest_ = 0;                                  // the oldest plan step history_ holds
   std::array<CycleEvent, 16> pending_{};            // events not yet confirmed, in plan order
   std::size_t pending_count_ = 0;
+  std::array<bool, sim::kAgentCount> excused_{};  // resync: runs its own program to its end
+  int travel_steps_ = 0;
   bool finished_ = false;
 };
 
