@@ -356,9 +356,10 @@ int run_live_report(const LiveSettings& settings, const sim::CellParams& params)
   info.command = settings.command;
   info.started_utc = utc_now();
   info.machine = machine_text();
+  // Relative when it is under this directory (build/bin/hbeamd), else as given.
   std::error_code ec;
-  info.hbeamd = fs::proximate(settings.hbeamd, ec).string();
-  if (ec) info.hbeamd = settings.hbeamd.string();
+  const fs::path near = fs::proximate(settings.hbeamd, ec);
+  info.hbeamd = ec || near.string().starts_with("..") ? settings.hbeamd.string() : near.string();
   info.time_scale = settings.time_scale;
   info.min_plates = settings.min_plates;
   info.max_plates = settings.max_plates;
