@@ -300,6 +300,9 @@ void Cell::on_reads_done() {
       advance_job();
       return;
     }
+    // A station held in SAFE (its watchdog) stopped while the others went on: the plan is re-based
+    // on all of them once they run again.
+    if (mode_ == Mode::kRunning && job_ && job_->cycle) job_->resync = true;
   }
   stepped_last_tick_ = false;
 }
@@ -341,6 +344,13 @@ void Cell::advance_job() {
   const int elapsed = clock_base_plan_step_ + clock + 1 - j.cycle->plan_step();
   stepped_last_tick_ = true;
   const CycleStep r = j.cycle->step(views, *controller_, elapsed);
+  if (std::getenv("HBEAM_TRACE") != nullptr) {
+    const auto e = ProductionCycle::expected_program(params, j.cycle->state(), 0);
+    spdlog::info("TRACE k={} el={} clock={} lag={} lost={} adv={} held={} Gplan={}/{} y={} Glive={}/{} y={} t={}",
+                 j.cycle->plan_step(), elapsed, clock, r.lag, r.lost_agent, r.advanced, r.held, p::to_string(e.first),
+                 e.second, j.cycle->state().y[0], p::to_string(live_[0].program), live_[0].program_step,
+                 live_[0].base_y, live_[0].station_time_us);
+  }
   catch_up_steps_ += static_cast<std::uint64_t>(r.caught_up);
   if (r.collision) {
     latch_fault("plan_collision", "the controller's step would bring a track under d_safe; nothing moved");
@@ -432,17 +442,23 @@ void Cell::supervise(const CycleStep& r) {
   // cannot move as planned. The plan waits for it a while, then the cell stops, naming it.
   if (r.lost_agent >= 0) {
     stepped_last_tick_ = false;  // the plan waits: the stations' clock is counted afresh after
-    if (++j.lost_steps > kLostLimit + j.cycle->resync_travel_steps()) {
-      const auto a = static_cast<std::size_t>(r.lost_agent);
-      const sim::CellState& s = j.cycle->state();
-      const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
-      latch_fault("not_following",
-                  config_.stations[a].name + " has not followed the plan for " + std::to_string(j.lost_steps) +
-                      " steps: planned y " + std::to_string(s.y[a]) + " " + std::string(p::to_string(expected.first)) +
-                      " step " + std::to_string(expected.second) + ", read y " + std::to_string(live_[a].base_y) +
-                      " target " + std::to_string(live_[a].target_y) + " " +
-                      std::string(p::to_string(live_[a].program)) + " step " + std::to_string(live_[a].program_step));
+    const auto a = static_cast<std::size_t>(r.lost_agent);
+    const sim::CellState& s = j.cycle->state();
+    const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
+    auto describe = [&] {
+      return config_.stations[a].name + ": planned y " + std::to_string(s.y[a]) + " " +
+             std::string(p::to_string(expected.first)) + " step " + std::to_string(expected.second) + ", read y " +
+             std::to_string(live_[a].base_y) + " target " + std::to_string(live_[a].target_y) + " " +
+             std::string(p::to_string(live_[a].program)) + " step " + std::to_string(live_[a].program_step);
+    };
+    if (j.lost_steps++ == 0) spdlog::info("job {}: the plan waits at plan step {} for {}", j.id, s.step, describe());
+    // Twice in a row: re-base the plan on what the stations do (once per wait; then the fault).
+    if (j.lost_steps == 2) {
+      j.resync = true;
+      ++resyncs_;
     }
+    if (j.lost_steps > kLostLimit + j.cycle->resync_travel_steps())
+      latch_fault("not_following", "the plan waited " + std::to_string(j.lost_steps) + " steps for " + describe());
     return;
   }
   j.lost_steps = 0;
@@ -525,11 +541,15 @@ void Cell::dispatch(const std::array<StationIntent, sim::kAgentCount>& intents) 
 }
 
 void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t plate_id) {
-  links_[agent]->call(p::RunProgramRequest{kind, plate_id}, [this, agent, kind](std::error_code ec, p::RunProgramReply) {
+  const std::uint64_t gen = job_ ? job_->generation : 0;
+  links_[agent]->call(p::RunProgramRequest{kind, plate_id},
+                      [this, agent, kind, plate_id, gen](std::error_code ec, p::RunProgramReply) {
     if (!ec) return;
     if (ec != std::errc::operation_canceled && !is_link_failure(ec)) ++refused_commands_;
+    if (job_ && job_->generation == gen && job_->cycle) job_->cycle->forget_sent(agent);
     // The plan re-sends it while it waits; a station that never starts it is named by supervise().
-    spdlog::debug("{}: {} refused: {}", config_.stations[agent].name, p::to_string(kind), ec.message());
+    spdlog::warn("{}: {} for plate {} refused: {}", config_.stations[agent].name, p::to_string(kind), plate_id,
+                 ec.message());
   });
 }
 
@@ -936,6 +956,7 @@ json Cell::metrics() const {
           {"plan_waits", plan_waits_},
           {"fallbacks", fallbacks_},
           {"catch_up_steps", catch_up_steps_},
+          {"resyncs", resyncs_},
           {"links", links},
           {"latency",
              {{"read_five", percentiles(read_latency_us_)},

@@ -44,10 +44,11 @@ bool ProductionCycle::matches(const sim::CellState& s, std::size_t agent, const 
     return exact && (v.program == kind || v.program == p::ProgramKind::kNone);
   if (kind != p::ProgramKind::kNone && steps >= 1) {
     if (!exact) return false;
-    // A program runs on the station's clock, which may be a step ahead of the plan's reading of it.
+    // A program runs on its station's clock, which may lead the plan's (the fastest station's, or a
+    // mate held in SAFE for a few steps): a lead of up to kProgramLead steps, or done that early.
     const int total = kind == p::ProgramKind::kGrip ? params_.grip_steps : params_.rivet_weld_steps;
-    if (v.program == kind) return v.program_step == steps || v.program_step == steps + 1;
-    return v.program == p::ProgramKind::kNone && steps + 1 >= total;
+    if (v.program == kind) return v.program_step >= steps && v.program_step <= steps + kProgramLead;
+    return v.program == p::ProgramKind::kNone && steps + kProgramLead >= total;
   }
   // At the plan's position, or inside its arrival window and closing in (the snap is the station's:
   // a program that follows an arrival starts in the window and lands the base on the target).
@@ -70,17 +71,18 @@ void ProductionCycle::queue_events(const sim::CellState& before, const sim::Cell
   }
 }
 
-void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCount>& live, bool new_step,
-                                   CycleStep& out) const noexcept {
+void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCount>& live, CycleStep& out) noexcept {
   const sim::CellState& s = env_.state();
   for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
     StationIntent& intent = out.intents[a];
     const auto [kind, steps] = expected_program(params_, s, a);
     if (kind != p::ProgramKind::kNone && steps >= 1) {
       if (excused_[a]) continue;  // its own program, still running or done
-      // A program is sent once, in the plan step it starts; again while the plan waits at that step
-      // and the station shows none (a lost request; a second one while it runs is refused as busy).
-      if (steps == 1 && (new_step || live[a].program == p::ProgramKind::kNone)) {
+      // A program is sent once per timed phase (also when a catch-up step passed its first step); a
+      // refused one is sent again (forget_sent).
+      const int phase_start = s.step - steps;
+      if (sent_phase_[a] != phase_start) {
+        sent_phase_[a] = phase_start;
         intent.program = kind;
         intent.plate_id = kind == p::ProgramKind::kGrip ? static_cast<std::uint32_t>(s.plates_done + 1)
                                                         : static_cast<std::uint32_t>(s.coop_plate + 1);
@@ -89,10 +91,14 @@ void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCoun
     }
     // A motion the environment drives (going home) is sent whole: the station's kinematics are the
     // plan's, so it keeps the plan's pace whatever the control loop's timing.
+    // It is sent once the plan has taken its first step, not in the step the phase began (the base
+    // has not moved yet there; sent then, it would run a step ahead of the plan).
     const bool to_home = a == sim::kGripper ? s.gripper_phase == sim::GripperPhase::kReturning ||
                                                   s.gripper_phase == sim::GripperPhase::kFinalReturn
                                             : s.welder(a) == sim::WelderPhase::kFinalReturn;
-    const double target = to_home ? sim::home_position(params_, a) : s.y[a];
+    const int k = s.step;
+    const bool under_way = k - 1 >= oldest_ && history_[static_cast<std::size_t>(k - 1) % kHistory].y[a] != s.y[a];
+    const double target = to_home && under_way ? sim::home_position(params_, a) : s.y[a];
     if (live[a].target_y != target) intent.move_to = target;
   }
 }
@@ -131,6 +137,7 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
   const int k = env_.state().step;
   // Where each station is along the plan: the newest recent plan state it matches.
   int confirmed = k;
+  int policy_lag = 0;  // the most a station the policy moves trails
   for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
     int found = -1;
     for (int m = k; m >= oldest_ && m > k - static_cast<int>(kHistory); --m) {
@@ -144,6 +151,7 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
       confirmed = -1;
     } else {
       confirmed = std::min(confirmed, found);
+      if (sim::is_active(env_.state(), a)) policy_lag = std::max(policy_lag, k - found);
     }
   }
   out.lag = confirmed < 0 ? k - oldest_ : k - confirmed;
@@ -166,31 +174,38 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
       finished_ = true;
       out.events[out.event_count++] = {CycleEvent::Kind::kJobDone, -1, -1, k};
     }
-    plan_intents(live, false, out);
+    plan_intents(live, out);
     return out;
   }
   if (out.lost_agent >= 0 || elapsed == 0) {
-    plan_intents(live, false, out);  // the plan waits, re-sending what the stations should be doing
+    plan_intents(live, out);  // the plan waits, re-sending what the stations should be doing
     return out;
   }
 
   // Time flows in the plan as on the cell (a running program does not wait): a station that trails
   // is waited for by a step in which the policy's agents hold still.
   sim::Actions actions{};
-  out.held = out.lag >= kMaxLag;
+  // Only a trailing station the policy moves makes it wait (it would decide from where that station
+  // is not yet); one trailing in a program or on its way home only delays the events it confirms.
+  out.held = policy_lag >= kMaxLag;
   if (!out.held) controller.decide(params_, env_.job(), env_.state(), actions);
   if (!take_step(actions)) {
     out.collision = true;
     return out;
   }
   out.advanced = true;
-  plan_intents(live, true, out);
+  plan_intents(live, out);
   return out;
+}
+
+void ProductionCycle::forget_sent(std::size_t agent) noexcept {
+  if (agent < sim::kAgentCount) sent_phase_[agent] = -1;
 }
 
 void ProductionCycle::resync(const std::array<StationView, sim::kAgentCount>& live) noexcept {
   sim::CellState s = env_.state();
   if (s.done) return;
+  sent_phase_.fill(-1);  // a program the plan restarts is sent again
   travel_steps_ = 0;
   for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
     // An agent in a timed phase keeps the plan's position (the plate, or home): it is sent there
@@ -207,15 +222,18 @@ void ProductionCycle::resync(const std::array<StationView, sim::kAgentCount>& li
   // station still running its own (the mate of a cooperation) finishes it, excused from the plan's
   // count, and is not sent it again. So a plate is riveted or welded again, never skipped.
   excused_.fill(false);
+  // Mates that ran apart (one held in SAFE a while) go on from the one behind; the other leads.
   int running_step = -1;
   bool lost = false;
   for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
     const auto [kind, steps] = expected_program(params_, s, a);
     if (kind == p::ProgramKind::kNone || steps < 1) continue;
-    if (live[a].program == kind)
-      running_step = std::max(running_step, static_cast<int>(live[a].program_step));
-    else
-      lost = true;
+    if (live[a].program == kind) {
+      const int q = live[a].program_step;
+      running_step = running_step < 0 ? q : std::min(running_step, q);
+    } else if (steps + kProgramLead < (kind == p::ProgramKind::kGrip ? params_.grip_steps : params_.rivet_weld_steps)) {
+      lost = true;  // not running and not near its end: lost with a restart
+    }
   }
   if (lost) {
     for (std::size_t a = 0; a < sim::kAgentCount; ++a) {

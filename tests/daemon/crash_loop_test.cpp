@@ -68,7 +68,7 @@ TEST(CrashLoop, SigkillAtRandomPointsOfOneJobLosesNothingAndDoublesNothing) {
     ASSERT_TRUE(port) << p.log();
     LineClient c;
     ASSERT_TRUE(c.connect(*port));
-    const auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 8}, {"token", read_token(dir)}});
+    const auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", kPlates}, {"seed", 8}, {"token", read_token(dir)}}, 20s);
     ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
     // The first kill lands somewhere in the job's first moments (pseudo-random below).
   }

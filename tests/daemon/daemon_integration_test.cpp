@@ -82,7 +82,7 @@ TEST(DaemonIntegration, WholeJobWeldsEveryPlateExactlyOnce) {
 
   constexpr std::size_t kPlates = 6;
   constexpr std::uint64_t kSeed = 7;
-  auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", kSeed}, {"token", d->token()}});
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", kPlates}, {"seed", kSeed}, {"token", d->token()}}, 20s);
   ASSERT_TRUE(r);
   ASSERT_TRUE((*r)["ok"].get<bool>()) << r->dump();
   const sim::Job job = sim::generate_job(kPlates, kSeed, cfg.cell);
@@ -187,7 +187,7 @@ TEST(DaemonIntegration, RestartResumesFromTheRecordWithoutRedoingAPlate) {
     RunningDaemon d(cfg);
     LineClient c;
     ASSERT_TRUE(c.connect(d->status_port()));
-    auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 3}, {"token", d->token()}});
+    auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", kPlates}, {"seed", 3}, {"token", d->token()}}, 20s);
     ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
     auto s = wait_status(
         c, [](const json& x) { return x["job"].is_object() && x["job"]["plates_done"].get<int>() >= 3; }, 90s);

@@ -50,7 +50,7 @@ TEST(HbeamdProcess, SigtermShutsDownCleanly) {
   ASSERT_TRUE(wait_status(c, [](const json& s) { return s["robots"][0]["state"] == "OPERATIONAL"; }, 20s));
   auto refused = c.request({{"cmd", "job.pause"}, {"token", "not-the-token"}});
   ASSERT_TRUE(refused && !(*refused)["ok"].get<bool>());
-  auto r = c.request({{"cmd", "job.start"}, {"count", 4}, {"seed", 2}, {"token", read_token(dir)}});
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", 4}, {"seed", 2}, {"token", read_token(dir)}}, 20s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>());
   p.signal(SIGTERM);
   const auto code = p.wait_exit(20s);
@@ -75,7 +75,7 @@ TEST(HbeamdProcess, SigkillMidJobThenRestartResumesFromTheRecord) {
     ASSERT_TRUE(port) << p.log();
     LineClient c;
     ASSERT_TRUE(c.connect(*port));
-    auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 11}, {"token", read_token(dir)}});
+    auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", kPlates}, {"seed", 11}, {"token", read_token(dir)}}, 20s);
     ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "");
     auto s = wait_status(
         c, [](const json& x) { return x["job"].is_object() && x["job"]["plates_done"].get<int>() >= 2; }, 90s);
@@ -107,7 +107,7 @@ TEST(HbeamdProcess, SigkillMidJobThenRestartResumesFromTheRecord) {
   for (const auto& row : query(db, "SELECT plate FROM events WHERE kind='plate.done'")) ++done[row[0]];
   EXPECT_EQ(done.size(), static_cast<std::size_t>(kPlates));
   for (const auto& [plate, n] : done) EXPECT_EQ(n, 1) << "plate " << plate;
-  EXPECT_NE(p.log().find("resuming from the record"), std::string::npos);
+  EXPECT_NE(p.log().find("found unfinished in the record"), std::string::npos);
 }
 
 }  // namespace

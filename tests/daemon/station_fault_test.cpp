@@ -69,7 +69,7 @@ void run_kill_scenario(bool kill_gripper) {
   const std::string tok = d->token();
 
   constexpr int kPlates = 6;
-  auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 5}, {"token", tok}});
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", kPlates}, {"seed", 5}, {"token", tok}}, 20s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
 
   // Mid-job, while a plate is being riveted and welded (its programs are running on the stations).

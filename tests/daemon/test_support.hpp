@@ -145,18 +145,29 @@ std::optional<nlohmann::json> wait_status(LineClient& c, Pred pred, std::chrono:
   return last;
 }
 
-/// After a restart the cell waits for an operator: sends job.resume with the token until the cell
-/// accepts it (it refuses while a link is still down) or the deadline passes; true when accepted.
-inline bool resume_when_ready(LineClient& c, const std::string& token, std::chrono::seconds deadline) {
+/// Sends a command until the cell accepts it or refuses it for another reason than the stations not
+/// being ready (a link still down: "cannot start" / "cannot resume"), or the deadline passes; returns
+/// the last reply.
+inline std::optional<nlohmann::json> request_when_ready(LineClient& c, const nlohmann::json& request,
+                                                        std::chrono::seconds deadline) {
   const auto end = std::chrono::steady_clock::now() + deadline;
+  std::optional<nlohmann::json> r;
   while (std::chrono::steady_clock::now() < end) {
-    auto r = c.request({{"cmd", "job.resume"}, {"token", token}});
-    if (!r) return false;
-    if ((*r).value("ok", false)) return true;
-    if ((*r).value("error", "").find("cannot resume") == std::string::npos) return false;  // not a wait
+    r = c.request(request);
+    if (!r || (*r).value("ok", false)) return r;
+    const std::string error = (*r).value("error", "");
+    if (error.find("cannot start") == std::string::npos && error.find("cannot resume") == std::string::npos)
+      return r;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
-  return false;
+  return r;
+}
+
+/// After a restart the cell waits for an operator: job.resume with the token, sent until the cell
+/// accepts it (request_when_ready); true when accepted.
+inline bool resume_when_ready(LineClient& c, const std::string& token, std::chrono::seconds deadline) {
+  const auto r = request_when_ready(c, {{"cmd", "job.resume"}, {"token", token}}, deadline);
+  return r && (*r).value("ok", false);
 }
 
 }  // namespace hbeam::daemon::test

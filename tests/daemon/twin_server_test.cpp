@@ -159,7 +159,7 @@ TEST(TwinServer, StreamsTelemetryAndJobEvents) {
   ASSERT_TRUE(first);
 
   constexpr int kPlates = 4;
-  auto r = c.request({{"cmd", "job.start"}, {"count", kPlates}, {"seed", 3}, {"token", d->token()}});
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", kPlates}, {"seed", 3}, {"token", d->token()}}, 20s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
 
   std::uint64_t last_seq = 0;
@@ -216,7 +216,7 @@ TEST(TwinServer, AlertStopsTheCellUntilResetAndResume) {
   LineClient c;
   ASSERT_TRUE(c.connect(d->status_port()));
   ASSERT_TRUE(wait_status(c, all_operational, 20s));
-  auto r = c.request({{"cmd", "job.start"}, {"count", 6}, {"seed", 11}, {"token", d->token()}});
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", 6}, {"seed", 11}, {"token", d->token()}}, 20s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
   auto st = wait_status(
       c, [](const json& s) { return s["state"] == "running" && s["job"].is_object() && s["job"]["step"] > 20; }, 30s);
@@ -325,7 +325,7 @@ TEST(TwinServer, ClientThatNeverReadsNeitherSlowsTheLoopNorGrowsMemory) {
   const std::string silent_peer = peer_of(silent.socket);
   TwinClient reader;
   ASSERT_TRUE(reader.connect(d->twin_port()));
-  auto r = c.request({{"cmd", "job.start"}, {"count", 6}, {"seed", 5}, {"token", d->token()}});
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", 6}, {"seed", 5}, {"token", d->token()}}, 20s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>());
 
   // Wait (bounded) until the silent client's buffers are full and its telemetry is being dropped.

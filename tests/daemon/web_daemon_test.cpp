@@ -60,7 +60,7 @@ bool eventually(Pred pred, std::chrono::seconds deadline) {
 bool start_job(std::uint16_t status_port, const std::string& token, int count) {
   LineClient c;
   if (!c.connect(status_port)) return false;
-  const auto r = c.request({{"cmd", "job.start"}, {"count", count}, {"seed", 7}, {"token", token}});
+  const auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", count}, {"seed", 7}, {"token", token}}, 20s);
   return r && r->value("ok", false);
 }
 

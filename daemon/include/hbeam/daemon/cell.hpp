@@ -219,7 +219,8 @@ class Cell {
   std::uint64_t held_steps_ = 0;       // steps the policy's agents waited for a trailing station
   std::uint64_t plan_waits_ = 0;       // steps the plan waited for a station that matched none of its states
   std::uint64_t fallbacks_ = 0;
-  std::uint64_t catch_up_steps_ = 0;   // plan steps taken for station steps that passed without a tick
+  std::uint64_t catch_up_steps_ = 0;
+  std::uint64_t resyncs_ = 0;          // plans re-based on the stations after a wait   // plan steps taken for station steps that passed without a tick
   std::vector<std::uint32_t> read_latency_us_;    // ring
   std::vector<std::uint32_t> decide_latency_us_;  // ring
   std::size_t read_latency_next_ = 0;

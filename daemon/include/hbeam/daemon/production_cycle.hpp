@@ -61,8 +61,10 @@ struct CycleStep {
 /// The plan and the stations' progress along it. Use it from one thread.
 class ProductionCycle {
  public:
-  /// Plan steps a station may trail before the policy's agents wait for it.
+  /// Plan steps a station the policy moves may trail before the policy's agents wait for it.
   static constexpr int kMaxLag = 2;
+  /// Steps a station's program may lead the plan's count of it.
+  static constexpr int kProgramLead = 5;
   /// Plan states kept to match reads against.
   static constexpr std::size_t kHistory = 6;
 
@@ -76,6 +78,8 @@ class ProductionCycle {
   /// passed. Returns the commands and the confirmed events.
   [[nodiscard]] CycleStep step(const std::array<StationView, sim::kAgentCount>& live, sim::Controller& controller,
                                int elapsed = 1) noexcept;
+  /// A station refused the program sent to agent: it is sent again at the next step.
+  void forget_sent(std::size_t agent) noexcept;
   /// Re-bases the plan on the stations after a stop, a pause or a station restart: positions from the
   /// reads; a program the plan expects but a station no longer runs starts again.
   void resync(const std::array<StationView, sim::kAgentCount>& live) noexcept;
@@ -99,8 +103,7 @@ class ProductionCycle {
  private:
   [[nodiscard]] bool matches(const sim::CellState& s, std::size_t agent, const StationView& v) const noexcept;
   void queue_events(const sim::CellState& before, const sim::CellState& after) noexcept;
-  void plan_intents(const std::array<StationView, sim::kAgentCount>& live, bool new_step,
-                    CycleStep& out) const noexcept;
+  void plan_intents(const std::array<StationView, sim::kAgentCount>& live, CycleStep& out) noexcept;
   [[nodiscard]] bool take_step(const sim::Actions& actions) noexcept;
 
   sim::CellParams params_;
@@ -111,6 +114,7 @@ class ProductionCycle {
   std::size_t pending_count_ = 0;
   std::array<bool, sim::kAgentCount> excused_{};  // resync: runs its own program to its end
   int travel_steps_ = 0;
+  std::array<int, sim::kAgentCount> sent_phase_{-1, -1, -1, -1, -1};  // plan step a sent program's phase began
   bool finished_ = false;
 };
 
