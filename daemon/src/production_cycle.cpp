@@ -52,8 +52,15 @@ bool ProductionCycle::matches(const sim::CellState& s, std::size_t agent, const 
   }
   // At the plan's position, or inside its arrival window and closing in (the snap is the station's:
   // a program that follows an arrival starts in the window and lands the base on the target).
-  if (v.program == p::ProgramKind::kNone)
-    return exact || (v.target_y == s.y[agent] && sim::has_arrived(params_, v.y, s.y[agent]));
+  if (v.program == p::ProgramKind::kNone) {
+    if (exact) return true;
+    // The window only where the plan snapped: a timed phase's place, or home at the end.
+    const bool snapped = kind != p::ProgramKind::kNone ||
+                         ((s.gripper_phase == sim::GripperPhase::kFinalReturn ||
+                           s.gripper_phase == sim::GripperPhase::kDone) &&
+                          s.y[agent] == sim::home_position(params_, agent));
+    return snapped && v.target_y == s.y[agent] && sim::has_arrived(params_, v.y, s.y[agent]);
+  }
   // A program started on arrival and not yet stepped.
   return kind != p::ProgramKind::kNone && v.program == kind && v.program_step == 0 && exact;
 }
@@ -93,21 +100,26 @@ void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCoun
     // plan's, so it keeps the plan's pace whatever the control loop's timing.
     // It is sent once the plan has taken its first step, not in the step the phase began (the base
     // has not moved yet there; sent then, it would run a step ahead of the plan).
-    const bool to_home = a == sim::kGripper ? s.gripper_phase == sim::GripperPhase::kReturning ||
-                                                  s.gripper_phase == sim::GripperPhase::kFinalReturn
-                                            : s.welder(a) == sim::WelderPhase::kFinalReturn;
+    auto homing = [a](const sim::CellState& x) {
+      return a == sim::kGripper ? x.gripper_phase == sim::GripperPhase::kReturning ||
+                                      x.gripper_phase == sim::GripperPhase::kFinalReturn
+                                : x.welder(a) == sim::WelderPhase::kFinalReturn;
+    };
+    // Under way: the plan's last step was already the environment's move home (the step a phase
+    // began in moved the agent by the policy's action, or not at all).
     const int k = s.step;
-    const bool under_way = k - 1 >= oldest_ && history_[static_cast<std::size_t>(k - 1) % kHistory].y[a] != s.y[a];
-    const double target = to_home && under_way ? sim::home_position(params_, a) : s.y[a];
+    const sim::CellState* prev = k - 1 >= oldest_ ? &history_[static_cast<std::size_t>(k - 1) % kHistory] : nullptr;
+    const bool under_way = homing(s) && prev != nullptr && homing(*prev) && prev->y[a] != s.y[a];
+    const double target = under_way ? sim::home_position(params_, a) : s.y[a];
     if (live[a].target_y != target) intent.move_to = target;
   }
 }
 
 bool ProductionCycle::take_step(const sim::Actions& actions) noexcept {
   const sim::CellState before = env_.state();
-  sim::Actions a = actions;
-  (void)sim::shield_actions(params_, env_.job(), before, a);
-  (void)env_.step(a);
+  sim::Actions shielded = actions;
+  (void)sim::shield_actions(params_, env_.job(), before, shielded);
+  (void)env_.step(shielded);
   if (env_.state().collided) {
     // The plan's own collision check: the step is not taken and nothing moves.
     env_.restore(env_.job(), before);

@@ -16,6 +16,8 @@ hbeam_add_test(test_daemon
     fault_proxy.cpp fault_proxy_test.cpp fault_scenarios_test.cpp crash_loop_test.cpp
     log_registry_first.cpp
     access_test.cpp
+    production_cycle_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)
-target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>")
+target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>"
+                                               HBEAM_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
