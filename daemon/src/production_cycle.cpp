@@ -158,6 +158,16 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
         break;
       }
     }
+    // In transit: a station that got the newest target before it ran the step before (two plan
+    // steps within one of its own) is on its way, between the two states, a step behind.
+    if (found < 0 && k - 1 >= oldest_) {
+      const double from = history_[static_cast<std::size_t>(k - 1) % kHistory].y[a];
+      const double to = env_.state().y[a];
+      const double y = live[a].y;
+      if (live[a].program == p::ProgramKind::kNone && live[a].target_y == to &&
+          y >= std::min(from, to) - kSamePosition && y <= std::max(from, to) + kSamePosition)
+        found = k - 1;
+    }
     if (found < 0) {
       if (out.lost_agent < 0) out.lost_agent = static_cast<int>(a);
       confirmed = -1;
