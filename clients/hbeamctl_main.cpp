@@ -533,7 +533,17 @@ int run(const Options& o) {
     std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
     return kExitNoDaemon;
   }
-  const auto reply = cmd == "history" ? fetch_history(c, o) : c.request(req);
+  auto reply = cmd == "history" ? fetch_history(c, o) : c.request(req);
+  // A cell that has just come up is still connecting its stations: a start waits for them (within
+  // --timeout) rather than failing; any other refusal is final.
+  const auto ready_by = std::chrono::steady_clock::now() + timeout;
+  while (reply && req["cmd"] == "job.start" && !(*reply)["ok"].get<bool>() &&
+         reply->value("error", json("")).is_string() &&
+         reply->value("error", std::string()).rfind("cannot start: ", 0) == 0 &&
+         std::chrono::steady_clock::now() < ready_by) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    reply = c.request(req);
+  }
   if (!reply) {
     std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
     return kExitNoDaemon;
