@@ -21,6 +21,9 @@ if(HBEAM_SANITIZE)
   target_compile_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers} -fno-omit-frame-pointer
                                                  -fno-sanitize-recover=all)
   target_link_options(hbeam_options INTERFACE -fsanitize=${hbeam_sanitizers})
+  # Tests that run a cell against emulated stations slow the cell down by as much as the sanitizer
+  # slows the master (tests/daemon/test_support.hpp).
+  target_compile_definitions(hbeam_options INTERFACE HBEAM_SANITIZED=1)
   # TSan does not model std::atomic_thread_fence, which Asio's fenced blocks use when a handler runs
   # inline; without them Asio orders through its mutexes, which TSan sees.
   if("thread" IN_LIST HBEAM_SANITIZE)
@@ -33,6 +36,7 @@ endif()
 if(HBEAM_BUILD_FUZZERS AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   target_compile_options(hbeam_options INTERFACE -g -fsanitize=fuzzer-no-link,address,undefined
                                                  -fno-sanitize-recover=undefined)
+  target_compile_definitions(hbeam_options INTERFACE HBEAM_SANITIZED=1)
   target_link_options(hbeam_options INTERFACE -fsanitize=address,undefined)
 endif()
 

@@ -41,7 +41,7 @@ using test::TempDir;
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
-constexpr double kTimeScale = 20.0;  // one 0.1 s control step every 5 ms of wall time
+constexpr double kTimeScale = test::test_time_scale(20.0);  // one 0.1 s control step every 5 ms of wall time
 /// Sanity bound on the control loop's p99 step time under load: 4 step periods at kTimeScale. Not a
 /// speed test (those are in hbeam-bench); a loop starved by clients would blow far past it.
 constexpr std::uint32_t kLoopP99BudgetUs = 20000;

@@ -26,7 +26,7 @@ using test::TempDir;
 using test::wait_status;
 using namespace std::chrono_literals;
 
-constexpr double kTimeScale = 50.0;
+constexpr double kTimeScale = test::test_time_scale(50.0);
 
 /// Five stations on their own io_context and thread, like separate machines; one can be killed and
 /// started again on the same port.
@@ -184,7 +184,7 @@ TEST(StationFault, EveryCellChangingCommandNeedsTheToken) {
       const auto r = c.request(req);
       ASSERT_TRUE(r) << req.dump();
       EXPECT_FALSE((*r)["ok"].get<bool>()) << req.dump();
-      EXPECT_NE((*r).value("error", "").find("token"), std::string::npos) << req.dump() << " -> " << r->dump();
+      EXPECT_NE((*r).value("error", std::string()).find("token"), std::string::npos) << req.dump() << " -> " << r->dump();
     }
   }
   // The cell is unharmed: idle, no fault, no job recorded; reads need no token.

@@ -130,6 +130,18 @@ inline std::vector<std::vector<std::string>> query(const std::string& db, const 
   return rows;
 }
 
+/// A sanitizer slows the master several times over while the emulated stations keep their clock;
+/// tests that time a cell against them run it this many times slower, so that the master keeps the
+/// same margin against the stations' watchdogs (300 ms of station time) as in a plain build.
+#ifdef HBEAM_SANITIZED
+inline constexpr double kSanitizerSlowdown = 5.0;
+#else
+inline constexpr double kSanitizerSlowdown = 1.0;
+#endif
+
+/// A test's time scale, slowed under a sanitizer.
+[[nodiscard]] constexpr double test_time_scale(double scale) noexcept { return scale / kSanitizerSlowdown; }
+
 /// Polls status until pred(status) holds or the deadline passes; returns the last status.
 template <class Pred>
 std::optional<nlohmann::json> wait_status(LineClient& c, Pred pred, std::chrono::seconds deadline) {
@@ -154,8 +166,11 @@ inline std::optional<nlohmann::json> request_when_ready(LineClient& c, const nlo
   std::optional<nlohmann::json> r;
   while (std::chrono::steady_clock::now() < end) {
     r = c.request(request);
-    if (!r || (*r).value("ok", false)) return r;
-    const std::string error = (*r).value("error", "");
+    if (!r || !r->is_object()) return r;
+    const auto ok = r->find("ok");
+    if (ok != r->end() && ok->is_boolean() && ok->get<bool>()) return r;
+    const auto e = r->find("error");
+    const std::string error = e != r->end() && e->is_string() ? e->get<std::string>() : std::string();
     if (error.find("cannot start") == std::string::npos && error.find("cannot resume") == std::string::npos)
       return r;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
