@@ -546,11 +546,16 @@ void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t p
                       [this, agent, kind, plate_id, gen](std::error_code ec, p::RunProgramReply) {
     if (!ec) return;
     if (ec != std::errc::operation_canceled && !is_link_failure(ec)) ++refused_commands_;
-    // Busy: the station runs a program (this one, or the last one a step longer); the reads tell
-    // which. Any other refusal (SAFE for a moment, a lost link) is sent again.
-    if (ec != p::ExceptionCode::kBusy && job_ && job_->generation == gen && job_->cycle)
+    // Not started: sent again at the next step (SAFE for a moment, a lost link). Busy: the station
+    // was still finishing something; sent again only while it shows no program early in the phase,
+    // so a program is never run twice. A station that never starts it is named by supervise().
+    if (job_ && job_->generation == gen && job_->cycle) {
+      if (ec == p::ExceptionCode::kBusy) {
+        job_->cycle->retry_when_idle(agent);
+        return;
+      }
       job_->cycle->forget_sent(agent);
-    // The plan re-sends it while it waits; a station that never starts it is named by supervise().
+    }
     spdlog::warn("{}: {} for plate {} refused: {}", config_.stations[agent].name, p::to_string(kind), plate_id,
                  ec.message());
   });

@@ -88,8 +88,10 @@ void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCoun
       // A program is sent once per timed phase (also when a catch-up step passed its first step); a
       // refused one is sent again (forget_sent).
       const int phase_start = s.step - steps;
-      if (sent_phase_[a] != phase_start) {
+      const bool retry = retry_idle_[a] && live[a].program == p::ProgramKind::kNone && steps <= 3;
+      if (sent_phase_[a] != phase_start || retry) {
         sent_phase_[a] = phase_start;
+        retry_idle_[a] = false;
         intent.program = kind;
         intent.plate_id = kind == p::ProgramKind::kGrip ? static_cast<std::uint32_t>(s.plates_done + 1)
                                                         : static_cast<std::uint32_t>(s.coop_plate + 1);
@@ -222,6 +224,10 @@ CycleStep ProductionCycle::step(const std::array<StationView, sim::kAgentCount>&
 
 void ProductionCycle::forget_sent(std::size_t agent) noexcept {
   if (agent < sim::kAgentCount) sent_phase_[agent] = -1;
+}
+
+void ProductionCycle::retry_when_idle(std::size_t agent) noexcept {
+  if (agent < sim::kAgentCount) retry_idle_[agent] = true;
 }
 
 void ProductionCycle::resync(const std::array<StationView, sim::kAgentCount>& live) noexcept {

@@ -80,6 +80,9 @@ class ProductionCycle {
                                int elapsed = 1) noexcept;
   /// A station refused the program sent to agent: it is sent again at the next step.
   void forget_sent(std::size_t agent) noexcept;
+  /// A station was busy for the program sent to agent: sent again once it shows none, early in the
+  /// phase (a program lasts longer than any lead, so it cannot have run already).
+  void retry_when_idle(std::size_t agent) noexcept;
   /// Re-bases the plan on the stations after a stop, a pause or a station restart: positions from the
   /// reads; a program the plan expects but a station no longer runs starts again.
   void resync(const std::array<StationView, sim::kAgentCount>& live) noexcept;
@@ -114,7 +117,8 @@ class ProductionCycle {
   std::size_t pending_count_ = 0;
   std::array<bool, sim::kAgentCount> excused_{};  // resync: runs its own program to its end
   int travel_steps_ = 0;
-  std::array<int, sim::kAgentCount> sent_phase_{-1, -1, -1, -1, -1};  // plan step a sent program's phase began
+  std::array<int, sim::kAgentCount> sent_phase_{-1, -1, -1, -1, -1};
+  std::array<bool, sim::kAgentCount> retry_idle_{};  // plan step a sent program's phase began
   bool finished_ = false;
 };
 
