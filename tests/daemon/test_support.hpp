@@ -160,17 +160,16 @@ std::optional<nlohmann::json> wait_status(LineClient& c, Pred pred, std::chrono:
 /// Sends a command until the cell accepts it or refuses it for another reason than the stations not
 /// being ready (a link still down: "cannot start" / "cannot resume"), or the deadline passes; returns
 /// the last reply.
-inline std::optional<nlohmann::json> request_when_ready(LineClient& c, const nlohmann::json& request,
+[[gnu::noinline]] inline std::optional<nlohmann::json> request_when_ready(LineClient& c, const nlohmann::json& request,
                                                         std::chrono::seconds deadline) {
   const auto end = std::chrono::steady_clock::now() + deadline;
   std::optional<nlohmann::json> r;
   while (std::chrono::steady_clock::now() < end) {
     r = c.request(request);
     if (!r || !r->is_object()) return r;
-    const auto ok = r->find("ok");
-    if (ok != r->end() && ok->is_boolean() && ok->get<bool>()) return r;
-    const auto e = r->find("error");
-    const std::string error = e != r->end() && e->is_string() ? e->get<std::string>() : std::string();
+    const nlohmann::json& reply = *r;
+    if (reply.contains("ok") && reply.at("ok") == true) return r;
+    const std::string error = reply.contains("error") ? reply.at("error").dump() : std::string();
     if (error.find("cannot start") == std::string::npos && error.find("cannot resume") == std::string::npos)
       return r;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));

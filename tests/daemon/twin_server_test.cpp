@@ -123,8 +123,9 @@ class TwinClient {
 // -Wnull-dereference once inlined here).
 bool has_string(const json& m, const char* key, const char* text) {
   if (!m.is_object()) return false;
-  const auto it = m.find(key);
-  return it != m.end() && it->is_string() && it->get_ref<const std::string&>() == text;
+  if (!m.contains(key)) return false;
+  const json& v = m.at(key);  // at(), not find(): gcc's -Wnull-dereference misreads the iterator
+  return v.is_string() && v.get_ref<const std::string&>() == text;
 }
 
 bool is_type(const json& m, const char* type) { return has_string(m, "type", type); }
