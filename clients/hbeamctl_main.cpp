@@ -534,13 +534,17 @@ int run(const Options& o) {
     return kExitNoDaemon;
   }
   auto reply = cmd == "history" ? fetch_history(c, o) : c.request(req);
-  // A cell that has just come up is still connecting its stations: a start waits for them (within
-  // --timeout) rather than failing; any other refusal is final.
+  // A cell that has just come up is still connecting its stations: a start, resume or reset waits
+  // for them (within --timeout) rather than failing; any other refusal is final.
   const auto ready_by = std::chrono::steady_clock::now() + timeout;
-  while (reply && req["cmd"] == "job.start" && !(*reply)["ok"].get<bool>() &&
-         reply->value("error", json("")).is_string() &&
-         reply->value("error", std::string()).rfind("cannot start: ", 0) == 0 &&
-         std::chrono::steady_clock::now() < ready_by) {
+  const auto not_ready = [&](const json& r) {
+    if (r["ok"].get<bool>() || !r.value("error", json("")).is_string()) return false;
+    const std::string error = r.value("error", std::string());
+    for (const char* prefix : {"cannot start: ", "cannot resume: ", "cannot reset: "})
+      if (error.rfind(prefix, 0) == 0) return true;
+    return false;
+  };
+  while (reply && not_ready(*reply) && std::chrono::steady_clock::now() < ready_by) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
     reply = c.request(req);
   }

@@ -308,7 +308,7 @@ std::string error_of(const std::optional<json>& r) {
 bool reset_fault(LineClient& c, const std::string& token) {
   const auto end = Clock::now() + 20s;
   while (Clock::now() < end) {
-    const auto r = c.request({{"cmd", "reset"}, {"token", token}});
+    const auto r = test::request_when_ready(c, {{"cmd", "reset"}, {"token", token}}, 10s);
     if (ok(r)) return true;
     std::this_thread::sleep_for(50ms);
   }

@@ -171,7 +171,7 @@ TEST(DaemonIntegration, BadRequestsAreRefusedAndTheConnectionStaysUsable) {
   ASSERT_TRUE(s);
   EXPECT_EQ((*s)["fault"]["code"], "estop");
   expect_error(json{{"cmd", "job.start"}, {"count", 2}, {"seed", 1}, {"token", tok}}.dump(), "fault");
-  r = c.request({{"cmd", "reset"}, {"token", tok}});
+  r = test::request_when_ready(c, {{"cmd", "reset"}, {"token", tok}}, 10s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
   s = wait_status(c, [](const json& x) { return x["state"] == "idle"; }, 10s);
   ASSERT_TRUE(s);

@@ -126,7 +126,7 @@ void run_kill_scenario(bool kill_gripper) {
   r = c.request({{"cmd", "reset"}, {"token", "not-the-token"}});
   ASSERT_TRUE(r);
   EXPECT_FALSE((*r)["ok"].get<bool>());
-  r = c.request({{"cmd", "reset"}, {"token", tok}});
+  r = test::request_when_ready(c, {{"cmd", "reset"}, {"token", tok}}, 10s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
   EXPECT_EQ((*r)["result"]["state"], "paused");
   r = c.request({{"cmd", "job.resume"}, {"token", tok}});
@@ -205,7 +205,7 @@ TEST(StationFault, EveryCellChangingCommandNeedsTheToken) {
   auto s = wait_status(c, [](const json& x) { return x["state"] == "fault"; }, 10s);
   ASSERT_TRUE(s);
   EXPECT_NE((*s)["fault"]["message"].get<std::string>().find("token test"), std::string::npos);
-  r = c.request({{"cmd", "reset"}, {"token", tok}});
+  r = test::request_when_ready(c, {{"cmd", "reset"}, {"token", tok}}, 10s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << r->dump();
 }
 

@@ -158,7 +158,7 @@ std::optional<nlohmann::json> wait_status(LineClient& c, Pred pred, std::chrono:
 }
 
 /// Sends a command until the cell accepts it or refuses it for another reason than the stations not
-/// being ready (a link still down: "cannot start" / "cannot resume"), or the deadline passes; returns
+/// being ready (a link still down: "cannot start/resume/reset"), or the deadline passes; returns
 /// the last reply.
 [[gnu::noinline]] inline std::optional<nlohmann::json> request_when_ready(LineClient& c, const nlohmann::json& request,
                                                         std::chrono::seconds deadline) {
@@ -170,7 +170,8 @@ std::optional<nlohmann::json> wait_status(LineClient& c, Pred pred, std::chrono:
     const nlohmann::json& reply = *r;
     if (reply.contains("ok") && reply.at("ok") == true) return r;
     const std::string error = reply.contains("error") ? reply.at("error").dump() : std::string();
-    if (error.find("cannot start") == std::string::npos && error.find("cannot resume") == std::string::npos)
+    if (error.find("cannot start") == std::string::npos && error.find("cannot resume") == std::string::npos &&
+        error.find("cannot reset") == std::string::npos)
       return r;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }

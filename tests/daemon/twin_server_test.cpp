@@ -259,7 +259,7 @@ TEST(TwinServer, AlertStopsTheCellUntilResetAndResume) {
   r = c.request({{"cmd", "reset"}, {"token", "wrong"}});
   ASSERT_TRUE(r);
   EXPECT_FALSE((*r)["ok"].get<bool>());
-  r = c.request({{"cmd", "reset"}, {"token", d->token()}});
+  r = test::request_when_ready(c, {{"cmd", "reset"}, {"token", d->token()}}, 10s);
   ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
   std::this_thread::sleep_for(500ms);
   st = wait_status(c, [](const json&) { return true; }, 5s);
