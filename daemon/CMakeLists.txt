@@ -8,6 +8,7 @@ pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 hbeam_add_module(daemon
   SOURCES
     src/cell.cpp
+    src/control_protocol.cpp
     src/daemon.cpp
     src/daemon_config.cpp
     src/emulated_stations.cpp

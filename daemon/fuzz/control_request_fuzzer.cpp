@@ -18,7 +18,7 @@
 
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/record_reader.hpp"
-#include "hbeam/daemon/status_server.hpp"
+#include "hbeam/daemon/control_protocol.hpp"
 
 namespace {
 

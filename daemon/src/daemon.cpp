@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/control_protocol.hpp"
 #include "hbeam/daemon/emulated_stations.hpp"
 #include "hbeam/daemon/health_check.hpp"
 #include "hbeam/daemon/production_record.hpp"

@@ -1,8 +1,9 @@
 #pragma once
 /// @file The status and control server: JSON lines over TCP. One request object per line, one reply
 /// object per line, in order. Framing errors (oversized lines, NUL bytes, lines not finished in time)
-/// are answered here; the requests themselves by handle_control_line. When every slot is taken a new
-/// connection still gets the reserve lane, where one estop or status line is served.
+/// are answered here; the requests themselves by the LineHandler (the daemon's: handle_control_line in
+/// control_protocol.hpp). When every slot is taken a new connection still gets the reserve lane,
+/// where one estop or status line is served.
 
 #include "hbeam/station/detail/asio.hpp"  // first: see there
 
@@ -15,11 +16,7 @@
 #include <string>
 #include <string_view>
 
-#include "hbeam/daemon/record_reader.hpp"
-
 namespace hbeam::daemon {
-
-class Cell;
 
 /// Sends the reply to one request line: call it once, now or later, on the server's io_context thread.
 class Reply {
@@ -95,30 +92,5 @@ class StatusServer {
  private:
   std::shared_ptr<Core> core_;
 };
-
-/// What handle_control_line asks its caller for, beyond the cell.
-struct ControlHooks {
-  /// Fields merged into the metrics result (the servers' counters); may be empty.
-  std::function<nlohmann::json()> metrics_extra;
-  /// Answers a history page by calling reply with the whole reply object, now or later; empty: history
-  /// is refused.
-  std::function<void(const HistoryQuery& query, Reply reply)> history;
-};
-
-/// Answers one control request line for cell by calling reply once (history may reply later, through
-/// hooks.history). Checks "cmd" and, for start, pause, resume and reset, "token"; estop needs none and
-/// is never refused for its payload (a bad reason is replaced and logged). Never throws. Replies
-/// {"ok": true, "result": ...} or {"ok": false, "error": ...}. Every command that changes the cell is
-/// logged with peer and its outcome (refusals too).
-void handle_control_line(Cell& cell, const std::string& token, const ControlHooks& hooks, std::string_view line,
-                         const std::string& peer, const Reply& reply);
-
-/// handle_control_line without hooks, answered at once (history is refused: it needs a RecordReader).
-[[nodiscard]] nlohmann::json handle_control_request(Cell& cell, const std::string& token, std::string_view line,
-                                                   const std::string& peer = "local");
-
-/// The reply object for a history page: {"ok": true, "result": {"jobs": [...], "next_cursor": C}}
-/// (next_cursor only when older jobs remain), or the page's error.
-[[nodiscard]] nlohmann::json history_reply(HistoryPage page);
 
 }  // namespace hbeam::daemon
