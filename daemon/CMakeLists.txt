@@ -8,6 +8,10 @@ pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 hbeam_add_module(daemon
   SOURCES
     src/cell.cpp
+    src/controller_selector.cpp
+    src/latency_ring.cpp
+    src/safety_guard.cpp
+    src/station_bank.cpp
     src/control_protocol.cpp
     src/daemon.cpp
     src/daemon_config.cpp

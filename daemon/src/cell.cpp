@@ -5,12 +5,8 @@
 #include <algorithm>
 #include <cmath>
 
-#include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/protocol/errors.hpp"
 #include "hbeam/sim/environment.hpp"
-#include "hbeam/sim/fixed_policy.hpp"
-#include "hbeam/sim/lowest_first_policy.hpp"
-#include "hbeam/sim/planner.hpp"
 
 namespace hbeam::daemon {
 
@@ -33,11 +29,15 @@ std::uint32_t micros_since(Clock::time_point t0) {
   return static_cast<std::uint32_t>(std::clamp<std::int64_t>(us, 0, 0xFFFFFFFF));
 }
 
-json percentiles(std::vector<std::uint32_t> v) {
-  if (v.empty()) return {{"count", 0}};
-  std::sort(v.begin(), v.end());
-  auto at = [&](double q) { return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))]; };
-  return {{"count", v.size()}, {"p50_us", at(0.5)}, {"p99_us", at(0.99)}, {"max_us", v.back()}};
+json to_json(const LatencyRing::Summary& s) {
+  if (s.count == 0) return {{"count", 0}};
+  return {{"count", s.count}, {"p50_us", s.p50_us}, {"p99_us", s.p99_us}, {"max_us", s.max_us}};
+}
+
+std::array<std::string, sim::kAgentCount> station_names(const DaemonConfig& config) {
+  std::array<std::string, sim::kAgentCount> names;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) names[i] = config.stations[i].name;
+  return names;
 }
 
 const char* to_string_phase(sim::GripperPhase ph) {
@@ -66,69 +66,32 @@ const char* to_string(Cell::Mode mode) noexcept {
 
 Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
            const std::array<boost::asio::ip::tcp::endpoint, sim::kAgentCount>& endpoints, ProductionRecord& record)
-    : io_(io), config_(config), record_(record), timer_(io) {
-  const LinkTiming timing{config.connect_timeout, config.request_timeout, config.backoff_min, config.backoff_max};
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    const auto& s = config.stations[i];
-    links_[i] = std::make_unique<StationLink>(io.get_executor(), s.name, s.role, s.id, endpoints[i], timing);
-    links_[i]->set_handlers([this, i](const p::StateReply& st) { on_link_up(i, st); },
-                            [this, i](std::error_code ec) { on_link_down(i, ec); });
-    links_[i]->set_round_trip_observer([this, i](Clock::duration d) {
-      histograms_.round_trip[i].observe(std::chrono::duration_cast<std::chrono::nanoseconds>(d));
-    });
-  }
-  const std::string& wanted = config.controller;
-  if (wanted == "fixed") {
-    primary_kind_ = ControllerKind::kFixed;
-  } else if (wanted == "lowest-first") {
-    primary_kind_ = ControllerKind::kLowestFirst;
-  } else if (wanted == "planner" || (wanted.empty() && config.model.empty())) {
-    primary_kind_ = ControllerKind::kPlanner;
-  } else {
-    primary_kind_ = ControllerKind::kModel;
-    try {
-      model_ = policy::load_model(config.model, static_cast<std::uint32_t>(sim::kObservationLayoutVersion));
-      auto probe = std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
-      spdlog::info("controller: learned model '{}' ({})", config.model, probe->name());
-    } catch (const std::exception& e) {
-      model_.reset();
-      primary_kind_ = ControllerKind::kPlanner;
-      fallback_reason_ = e.what();
-      spdlog::warn("controller: model '{}' cannot be used ({}); the planner decides", config.model, e.what());
-    }
-  }
+    : io_(io),
+      config_(config),
+      record_(record),
+      bank_(io.get_executor(), config, endpoints, histograms_),
+      guard_(config.cell, station_names(config)),
+      controllers_(io.get_executor(), config, [this](const LookaheadResult& r) { on_lookahead(r); }),
+      timer_(io),
+      read_ring_(kLatencyRing),
+      decide_ring_(kLatencyRing),
+      step_ring_(kLatencyRing) {
+  bank_.set_handlers([this](std::size_t i, const p::StateReply& st, bool restarted) { on_link_up(i, st, restarted); },
+                     [this](std::size_t i, std::error_code ec) { on_link_down(i, ec); },
+                     [this] { on_reads_done(); });
   record_.set_cell_clock(config.cell.dt, config.time_scale);
-  controller_ = make_controller(primary_kind_);
-  if (primary_kind_ != ControllerKind::kModel) spdlog::info("controller: {}", controller_->name());
-  lookahead_ = std::make_unique<LookaheadWorker>(io.get_executor(), config.cell, make_controller(primary_kind_),
-                                                 [this](const LookaheadResult& r) { on_lookahead(r); });
-  read_latency_us_.reserve(kLatencyRing);
-  decide_latency_us_.reserve(kLatencyRing);
-  step_latency_us_.reserve(kLatencyRing);
 }
 
 Cell::~Cell() {
   timer_.cancel();
-  lookahead_.reset();  // joins the worker before the model and controllers go
-  for (auto& l : links_) l->stop();
+  controllers_.stop();  // joins the lookahead worker first
+  bank_.stop();
 }
 
-std::unique_ptr<sim::Controller> Cell::make_controller(ControllerKind kind) const {
-  switch (kind) {
-    case ControllerKind::kFixed: return std::make_unique<sim::FixedPolicy>();
-    case ControllerKind::kLowestFirst: return std::make_unique<sim::LowestFirstPolicy>();
-    case ControllerKind::kModel:
-      if (model_) return std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
-      break;
-    case ControllerKind::kPlanner: break;
-  }
-  return std::make_unique<sim::Planner>();
-}
-
-std::string Cell::controller_name() const { return controller_->name(); }
+std::string Cell::controller_name() const { return controllers_.name(); }
 
 void Cell::start() {
-  for (auto& l : links_) l->start();
+  bank_.start();
   if (auto row = record_.unfinished_job()) {
     ActiveJob j;
     j.id = row->id;
@@ -195,38 +158,7 @@ void Cell::schedule_tick() {
 }
 
 void Cell::tick() {
-  if (step_in_flight_) {
-    ++overruns_;
-    return;
-  }
-  // Every link that is up is read, also while another is down: status shows the truth.
-  pending_reads_ = 0;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    read_ok_[i] = false;
-    read_pending_[i] = links_[i]->up();
-    pending_reads_ += read_pending_[i] ? 1 : 0;
-  }
-  if (pending_reads_ == 0) return;
-  step_in_flight_ = true;
-  read_started_ = Clock::now();
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (!read_pending_[i]) continue;
-    links_[i]->call(p::ReadStateRequest{}, [this, i](std::error_code ec, p::StateReply st) {
-      if (!ec) {
-        live_[i] = st;
-        seen_[i] = true;
-        read_ok_[i] = true;
-      }
-      if (--pending_reads_ == 0) on_reads_done();
-    });
-  }
-}
-
-std::array<StationView, sim::kAgentCount> Cell::station_views() const noexcept {
-  std::array<StationView, sim::kAgentCount> v{};
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i)
-    v[i] = {live_[i].base_y, live_[i].target_y, live_[i].program, live_[i].program_step};
-  return v;
+  if (bank_.read_all() == StationBank::ReadStart::kInFlight) ++overruns_;
 }
 
 sim::CellState Cell::start_state() const {
@@ -238,61 +170,36 @@ sim::CellState Cell::start_state() const {
   s.plates_done = job_->start.plates_done;
   bool at_home = true;
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    s.y[i] = live_[i].base_y;
+    s.y[i] = bank_.live()[i].base_y;
     at_home = at_home && std::abs(s.y[i] - sim::home_position(params, i)) <= sim::kTolerance;
   }
-  if (!at_home || live_[sim::kGripper].program != p::ProgramKind::kNone)
+  if (!at_home || bank_.live()[sim::kGripper].program != p::ProgramKind::kNone)
     s.gripper_phase = sim::GripperPhase::kReturning;
   return s;
 }
 
 void Cell::on_reads_done() {
-  step_in_flight_ = false;
   if (stopping_) return;
-  bool all_read = true;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) all_read = all_read && read_ok_[i];
   ++loop_steps_;
-  const std::uint32_t read_us = micros_since(read_started_);
+  const std::uint32_t read_us = micros_since(bank_.read_started());
   last_read_us_ = read_us;
   histograms_.read_five.observe(static_cast<double>(read_us) * 1e-6);
-  if (read_latency_us_.size() < kLatencyRing)
-    read_latency_us_.push_back(read_us);
-  else
-    read_latency_us_[read_latency_next_++ % kLatencyRing] = read_us;
+  read_ring_.add(read_us);
 
   // Safety first: a station fault or a measured separation under d_safe stops everything.
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (read_ok_[i] && live_[i].state == p::StationState::kFault && mode_ != Mode::kFault) {
-      latch_fault("station_fault", config_.stations[i].name + ": " + std::string(p::to_string(live_[i].fault)));
-    }
+  if (mode_ != Mode::kFault) {
+    if (auto v = guard_.check_reads(bank_.live(), bank_.read_ok())) latch_fault(v->code, v->message);
   }
-  for (int side = 0; side < 2 && mode_ != Mode::kFault; ++side) {
-    const std::size_t low = sim::low_welder(side);
-    if (!read_ok_[low] || !read_ok_[low + 1]) continue;
-    sim::CellState measured;
-    measured.y[low] = live_[low].base_y;
-    measured.y[low + 1] = live_[low + 1].base_y;
-    measured.y[sim::low_welder(1 - side)] = 0.0;
-    measured.y[sim::low_welder(1 - side) + 1] = config_.cell.beam_length;
-    if (sim::has_collision(config_.cell, measured))
-      latch_fault("separation", "measured track separation under d_safe on the " +
-                                    std::string(side == 0 ? "left" : "right") + " track (" +
-                                    std::to_string(sim::track_separation(measured, side)) + " m)");
-  }
-  if (!all_read) return;  // a link is down: no decision (a job latched link_lost)
+  if (!bank_.all_read()) return;  // a link is down: no decision (a job latched link_lost)
   if (mode_ == Mode::kIdle || mode_ == Mode::kRunning) {
     bool all_operational = true;
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-      if (live_[i].state == p::StationState::kSafe) {
+      const p::StationState state = bank_.live()[i].state;
+      if (state == p::StationState::kSafe) {
         all_operational = false;
-        if (!op_requested_[i]) {
-          // Its watchdog tripped (or it was just brought up): the outputs were held, ask again.
-          if (seen_[i] && mode_ == Mode::kRunning) ++watchdog_recoveries_;
-          op_requested_[i] = true;
-          links_[i]->call(p::SetStateRequest{p::StationState::kOperational},
-                          [this, i](std::error_code, p::TransitionReply) { op_requested_[i] = false; });
-        }
-      } else if (live_[i].state != p::StationState::kOperational) {
+        // Its watchdog tripped (or it was just brought up): the outputs were held, ask again.
+        if (bank_.enable(i) && mode_ == Mode::kRunning) ++watchdog_recoveries_;
+      } else if (state != p::StationState::kOperational) {
         all_operational = false;
       }
     }
@@ -305,6 +212,35 @@ void Cell::on_reads_done() {
     if (mode_ == Mode::kRunning && job_ && job_->cycle) job_->resync = true;
   }
   stepped_last_tick_ = false;
+}
+
+int Cell::stations_clock(bool rebase) {
+  // The plan keeps the stations' clock, counted from a base taken whenever the job was not stepping
+  // (a start, a resume, a station held in SAFE): a late tick neither slows the plan nor lets a
+  // running program get ahead of it. The fastest clock counts; a slower station shows as trailing.
+  const auto& live = bank_.live();
+  if (rebase) {
+    for (std::size_t i = 0; i < sim::kAgentCount; ++i) clock_base_[i] = live[i].station_time_us;
+    clock_base_job_step_ = job_->step;
+    clock_base_plan_step_ = job_->cycle->plan_step();
+  }
+  int clock = 0;
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    const double d = static_cast<double>(live[i].station_time_us) - static_cast<double>(clock_base_[i]);
+    clock = std::max(clock, static_cast<int>(std::llround(d / (config_.cell.dt * 1e6))));
+  }
+  return clock;
+}
+
+void Cell::record_step_timing(Clock::time_point decide_start) {
+  const std::uint32_t decide_us = micros_since(decide_start);
+  const std::uint32_t step_us = micros_since(bank_.read_started());
+  decide_ring_.add(decide_us);
+  step_ring_.add(step_us);
+  histograms_.decide.observe(static_cast<double>(decide_us) * 1e-6);
+  histograms_.step.observe(static_cast<double>(step_us) * 1e-6);
+  last_step_ = {last_read_us_, decide_us, step_us};
+  if (step_observer_) step_observer_(last_step_);
 }
 
 void Cell::advance_job() {
@@ -320,37 +256,19 @@ void Cell::advance_job() {
     return;
   }
   const auto decide_start = Clock::now();
-  const auto views = station_views();
+  const auto views = bank_.views();
+  sim::Controller& controller = controllers_.active();
   if (j.resync) {
     j.cycle->resync(views);
-    controller_->reset(params, j.job, j.cycle->state());
+    controller.reset(params, j.job, j.cycle->state());
     j.resync = false;
     stepped_last_tick_ = false;
   }
-  // The plan keeps the stations' clock, counted from a base taken whenever the job was not stepping
-  // (a start, a resume, a station held in SAFE): a late tick neither slows the plan nor lets a
-  // running program get ahead of it. The fastest clock counts; a slower station shows as trailing.
-  if (!stepped_last_tick_) {
-    for (std::size_t i = 0; i < sim::kAgentCount; ++i) clock_base_[i] = live_[i].station_time_us;
-    clock_base_job_step_ = j.step;
-    clock_base_plan_step_ = j.cycle->plan_step();
-  }
-  int clock = 0;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    const double d = static_cast<double>(live_[i].station_time_us) - static_cast<double>(clock_base_[i]);
-    clock = std::max(clock, static_cast<int>(std::llround(d / (params.dt * 1e6))));
-  }
+  const int clock = stations_clock(!stepped_last_tick_);
   // The plan step for the commands of the stations' next step.
   const int elapsed = clock_base_plan_step_ + clock + 1 - j.cycle->plan_step();
   stepped_last_tick_ = true;
-  const CycleStep r = j.cycle->step(views, *controller_, elapsed);
-  if (std::getenv("HBEAM_TRACE") != nullptr) {
-    const auto e = ProductionCycle::expected_program(params, j.cycle->state(), 0);
-    spdlog::info("TRACE k={} el={} clock={} lag={} lost={} adv={} held={} Gplan={}/{} y={} Glive={}/{} y={} t={}",
-                 j.cycle->plan_step(), elapsed, clock, r.lag, r.lost_agent, r.advanced, r.held, p::to_string(e.first),
-                 e.second, j.cycle->state().y[0], p::to_string(live_[0].program), live_[0].program_step,
-                 live_[0].base_y, live_[0].station_time_us);
-  }
+  const CycleStep r = j.cycle->step(views, controller, elapsed);
   catch_up_steps_ += static_cast<std::uint64_t>(r.caught_up);
   if (r.collision) {
     latch_fault("plan_collision", "the controller's step would bring a track under d_safe; nothing moved");
@@ -364,21 +282,7 @@ void Cell::advance_job() {
   supervise(r);
   if (!job_ || mode_ != Mode::kRunning) return;
   dispatch(r.intents);
-
-  const std::uint32_t decide_us = micros_since(decide_start);
-  if (decide_latency_us_.size() < kLatencyRing)
-    decide_latency_us_.push_back(decide_us);
-  else
-    decide_latency_us_[decide_latency_next_++ % kLatencyRing] = decide_us;
-  const std::uint32_t step_us = micros_since(read_started_);
-  if (step_latency_us_.size() < kLatencyRing)
-    step_latency_us_.push_back(step_us);
-  else
-    step_latency_us_[step_latency_next_++ % kLatencyRing] = step_us;
-  histograms_.decide.observe(static_cast<double>(decide_us) * 1e-6);
-  histograms_.step.observe(static_cast<double>(step_us) * 1e-6);
-  last_step_ = {last_read_us_, decide_us, step_us};
-  if (step_observer_) step_observer_(last_step_);
+  record_step_timing(decide_start);
 
   // Cell time: the station steps that passed.
   const int before = j.step;
@@ -445,11 +349,12 @@ void Cell::supervise(const CycleStep& r) {
     const auto a = static_cast<std::size_t>(r.lost_agent);
     const sim::CellState& s = j.cycle->state();
     const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
+    const auto& live = bank_.live();
     auto describe = [&] {
       return config_.stations[a].name + ": planned y " + std::to_string(s.y[a]) + " " +
              std::string(p::to_string(expected.first)) + " step " + std::to_string(expected.second) + ", read y " +
-             std::to_string(live_[a].base_y) + " target " + std::to_string(live_[a].target_y) + " " +
-             std::string(p::to_string(live_[a].program)) + " step " + std::to_string(live_[a].program_step);
+             std::to_string(live[a].base_y) + " target " + std::to_string(live[a].target_y) + " " +
+             std::string(p::to_string(live[a].program)) + " step " + std::to_string(live[a].program_step);
     };
     if (j.lost_steps++ == 0) spdlog::info("job {}: the plan waits at plan step {} for {}", j.id, s.step, describe());
     // Twice in a row: re-base the plan on what the stations do (once per wait; then the fault).
@@ -470,66 +375,39 @@ void Cell::supervise(const CycleStep& r) {
                           (late ? " (the lookahead expected one by plan step " +
                                       std::to_string(j.next_event_predicted) + ")"
                                 : "");
-  if (!on_fallback_ && primary_kind_ != ControllerKind::kPlanner) {
+  if (controllers_.can_fall_back()) {
     fall_back(why);
     j.last_event_step = j.step;
     j.next_event_predicted = -1;
     request_lookahead(false);
     return;
   }
-  latch_fault("stall", why + " with the " + controller_->name());
+  latch_fault("stall", why + " with the " + controllers_.name());
 }
 
 void Cell::fall_back(const std::string& reason) {
-  ++fallbacks_;
-  on_fallback_ = true;
-  fallback_reason_ = reason;
-  const std::string from = controller_->name();
-  controller_ = make_controller(ControllerKind::kPlanner);
-  if (job_ && job_->cycle) controller_->reset(config_.cell, job_->job, job_->cycle->state());
+  const std::string from = controllers_.fall_back(reason);
+  if (job_ && job_->cycle) controllers_.active().reset(config_.cell, job_->job, job_->cycle->state());
   const std::int64_t id = job_ ? job_->id : 0;
   spdlog::warn("job {}: {}; the planner takes over from {} at step {}", id, reason, from, job_ ? job_->step : 0);
   (void)record_.add_event(id, "controller.fallback", -1, json{{"from", from}, {"reason", reason}}.dump());
-  emit({{"event", "controller.fallback"}, {"job", id}, {"from", from}, {"to", controller_->name()},
+  emit({{"event", "controller.fallback"}, {"job", id}, {"from", from}, {"to", controllers_.name()},
         {"reason", reason}});
 }
 
 void Cell::dispatch(const std::array<StationIntent, sim::kAgentCount>& intents) {
   if (mode_ != Mode::kRunning) return;  // never a move while faulted or paused
-  std::array<std::optional<double>, sim::kAgentCount> targets{};
+  MoveTargets targets{};
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) targets[i] = intents[i].move_to;
-  // In transit the two mates of a track move on their own clocks: one may finish its step before
-  // the other starts. The worst case of every track is checked with sim's collision rule, and a
-  // welder that moves towards its mate holds for a step when it could come under d_safe on the way.
-  for (int side = 0; side < 2; ++side) {
-    const std::size_t low = sim::low_welder(side);
-    const std::size_t high = low + 1;
-    auto envelope_collides = [&] {
-      sim::CellState e;
-      const auto& l = live_[low];
-      const auto& h = live_[high];
-      e.y[low] = std::max({l.base_y, l.target_y, targets[low].value_or(l.base_y)});
-      e.y[high] = std::min({h.base_y, h.target_y, targets[high].value_or(h.base_y)});
-      e.y[sim::low_welder(1 - side)] = 0.0;
-      e.y[sim::low_welder(1 - side) + 1] = config_.cell.beam_length;
-      return sim::has_collision(config_.cell, e);
-    };
-    if (!envelope_collides()) continue;
-    ++transit_holds_;
-    if (targets[low] && *targets[low] > live_[low].base_y) targets[low].reset();
-    if (envelope_collides() && targets[high] && *targets[high] < live_[high].base_y) targets[high].reset();
-    if (envelope_collides()) {
-      targets[low].reset();
-      targets[high].reset();
-      for (std::size_t w : {low, high})
-        links_[w]->call(p::StopRequest{}, [](std::error_code, p::Ack) {});
-    }
-  }
+  const TransitCheck transit = guard_.hold_in_transit(bank_.live(), targets);
+  transit_holds_ += static_cast<std::uint64_t>(transit.holds);
+  for (std::size_t w = 0; w < sim::kAgentCount; ++w)
+    if (transit.stop[w]) bank_.link(w).call(p::StopRequest{}, [](std::error_code, p::Ack) {});
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
     if (targets[i]) {
       const double speed = i == sim::kGripper ? config_.cell.gripper_speed : config_.cell.welder_speed;
       ++moves_sent_;
-      links_[i]->call(p::MoveBaseRequest{*targets[i], speed}, [this, i](std::error_code ec, p::MoveBaseReply) {
+      bank_.link(i).call(p::MoveBaseRequest{*targets[i], speed}, [this, i](std::error_code ec, p::MoveBaseReply) {
         if (ec && !is_link_failure(ec) && ec != std::errc::operation_canceled) {
           ++refused_commands_;
           spdlog::debug("{}: move refused: {}", config_.stations[i].name, ec.message());
@@ -542,7 +420,7 @@ void Cell::dispatch(const std::array<StationIntent, sim::kAgentCount>& intents) 
 
 void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t plate_id) {
   const std::uint64_t gen = job_ ? job_->generation : 0;
-  links_[agent]->call(p::RunProgramRequest{kind, plate_id},
+  bank_.link(agent).call(p::RunProgramRequest{kind, plate_id},
                       [this, agent, kind, plate_id, gen](std::error_code ec, p::RunProgramReply) {
     if (!ec) return;
     if (ec != std::errc::operation_canceled && !is_link_failure(ec)) ++refused_commands_;
@@ -586,7 +464,7 @@ void Cell::finish_job(bool success) {
                {"predicted_steps", j.predicted_steps},
                {"predicted_error_pct", dev},
                {"plates", j.job.size()},
-               {"controller", controller_->name()}};
+               {"controller", controllers_.name()}};
   last_job_.update(truth);
   (void)record_.add_event(j.id, "job." + status, -1, last_job_.dump());
   spdlog::info("job {} {}: makespan {} steps (LB {}, predicted {}, {:+.2f}%)", j.id, status, j.step, j.lb_steps,
@@ -596,31 +474,21 @@ void Cell::finish_job(bool success) {
   if (success) ++jobs_completed_;
   job_.reset();
   mode_ = Mode::kIdle;
-  if (!success) stop_all(false);
-  // The next job starts with the configured scheduler again.
-  if (on_fallback_) {
-    on_fallback_ = false;
-    controller_ = make_controller(primary_kind_);
-  }
+  if (!success) bank_.stop_all(false);
+  controllers_.restore_primary();  // the next job starts with the configured scheduler again
   emit(std::move(ev));
 }
 
 void Cell::request_lookahead(bool at_start) {
   if (!job_) return;
-  ++lookaheads_;
-  LookaheadRequest rq;
-  rq.tag = ++lookahead_tag_;
-  rq.job = job_->job;
-  rq.state = at_start || !job_->cycle ? job_->start : job_->cycle->state();
-  rq.primary = !on_fallback_;
-  rq.planner_if_failed = at_start;
-  lookahead_->submit(std::move(rq));
+  (void)controllers_.submit_lookahead(job_->job, at_start || !job_->cycle ? job_->start : job_->cycle->state(),
+                                      at_start);
 }
 
 void Cell::on_lookahead(const LookaheadResult& r) {
-  if (!job_ || r.tag != lookahead_tag_ || stopping_) return;  // a newer request, or the job is gone
+  if (!job_ || !controllers_.is_current(r.tag) || stopping_) return;  // a newer request, or the job is gone
   if (!job_->cycle) {
-    if (!r.first.success && !on_fallback_ && primary_kind_ != ControllerKind::kPlanner)
+    if (!r.first.success && controllers_.can_fall_back())
       fall_back(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout");
     begin_plan(r.planner && !r.first.success ? *r.planner : r.first);
     return;
@@ -628,7 +496,7 @@ void Cell::on_lookahead(const LookaheadResult& r) {
   ActiveJob& j = *job_;
   j.eta_makespan_steps = r.first.makespan_steps;
   j.next_event_predicted = r.first.next_event_step;
-  if (!r.first.success && !on_fallback_ && primary_kind_ != ControllerKind::kPlanner) {
+  if (!r.first.success && controllers_.can_fall_back()) {
     fall_back(std::string(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout") +
               " at plan step " + std::to_string(j.cycle->plan_step()));
     request_lookahead(false);
@@ -648,18 +516,18 @@ void Cell::begin_plan(const Prediction& prediction) {
     latch_fault("plan", std::string("cannot plan the job: ") + e.what());
     return;
   }
-  controller_->reset(config_.cell, j.job, j.start);
-  spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controller_->name(),
+  controllers_.active().reset(config_.cell, j.job, j.start);
+  spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
                j.lb_steps);
   emit({{"event", "job.plan"}, {"job", j.id}, {"predicted_steps", j.predicted_steps},
-        {"controller", controller_->name()}});
+        {"controller", controllers_.name()}});
 }
 
 CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> seed) {
   if (job_) return CommandReply::failure("a job is active (job " + std::to_string(job_->id) + ")");
   if (mode_ == Mode::kFault) return CommandReply::failure("a fault is latched: reset first");
   if (auto err = sim::check_job(job, config_.cell)) return CommandReply::failure("bad job: " + *err);
-  if (auto why = not_ready_reason()) return CommandReply::failure("cannot start: " + *why);
+  if (auto why = bank_.not_ready_reason()) return CommandReply::failure("cannot start: " + *why);
   ActiveJob j;
   j.job = job;
   j.seed = seed;
@@ -671,7 +539,7 @@ CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> s
   job_ = std::move(j);
   job_->start = start_state();
   std::int64_t id = 0;
-  if (auto ec = record_.create_job(job, seed, job_->lb_steps, 0, controller_->name(), id)) {
+  if (auto ec = record_.create_job(job, seed, job_->lb_steps, 0, controllers_.name(), id)) {
     job_.reset();
     return CommandReply::failure("cannot record the job: " + ec.message());
   }
@@ -681,27 +549,16 @@ CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> s
   request_lookahead(true);
   mode_ = Mode::kRunning;
   (void)record_.add_event(id, "job.start", -1, job.to_json().dump());
-  spdlog::info("job {}: {} plates, LB {} steps, controller {}", id, job.size(), job_->lb_steps, controller_->name());
+  spdlog::info("job {}: {} plates, LB {} steps, controller {}", id, job.size(), job_->lb_steps, controllers_.name());
   emit({{"event", "job.start"}, {"job", id}, {"plates", job.size()}});
   return CommandReply::success(
-      {{"job", id}, {"plates", job.size()}, {"lb_steps", job_->lb_steps}, {"controller", controller_->name()}});
-}
-
-std::optional<std::string> Cell::not_ready_reason() const {
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    const std::string& name = config_.stations[i].name;
-    if (!links_[i]->up()) return "the link to " + name + " is down";
-    if (!seen_[i]) return name + " has not been read yet";
-    if (live_[i].state == p::StationState::kFault)
-      return name + " is in FAULT (" + std::string(p::to_string(live_[i].fault)) + ")";
-  }
-  return std::nullopt;
+      {{"job", id}, {"plates", job.size()}, {"lb_steps", job_->lb_steps}, {"controller", controllers_.name()}});
 }
 
 CommandReply Cell::pause() {
   if (mode_ != Mode::kRunning || !job_) return CommandReply::failure("no running job");
   mode_ = Mode::kPaused;
-  stop_all(true);
+  bank_.stop_all(true);
   // Persisted before it is acknowledged: a restart comes up paused too.
   if (auto ec = record_.set_job_paused(job_->id, true, "pause"))
     spdlog::error("job {}: cannot record the pause: {}", job_->id, ec.message());
@@ -714,13 +571,13 @@ CommandReply Cell::resume() {
   if (mode_ == Mode::kFault) return CommandReply::failure("a fault is latched: reset first");
   if (mode_ == Mode::kRunning) return CommandReply::failure("already running");
   if (mode_ == Mode::kIdle) return CommandReply::failure("no paused job");
-  if (auto why = not_ready_reason()) return CommandReply::failure("cannot resume: " + *why);
+  if (auto why = bank_.not_ready_reason()) return CommandReply::failure("cannot resume: " + *why);
   if (job_) {
     if (auto ec = record_.set_job_paused(job_->id, false))
       return CommandReply::failure("cannot record the resume: " + ec.message());
   }
   mode_ = Mode::kRunning;
-  set_operational_all();
+  bank_.enable_all();
   if (job_) {
     // The stations stopped where they were: the plan is re-based on them at the next step. A job
     // found in the record after a restart starts its plan from where the robots are.
@@ -747,18 +604,15 @@ CommandReply Cell::estop(const std::string& reason) {
 CommandReply Cell::reset() {
   if (mode_ != Mode::kFault) return CommandReply::failure("no fault latched");
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (!links_[i]->up()) return CommandReply::failure("cannot reset: the link to " + config_.stations[i].name + " is down");
+    if (!bank_.up(i)) return CommandReply::failure("cannot reset: the link to " + bank_.name(i) + " is down");
   }
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (live_[i].state == p::StationState::kFault)
-      links_[i]->call(p::ResetFaultRequest{}, [](std::error_code, p::TransitionReply) {});
-  }
+  bank_.reset_faults();
   if (auto ec = record_.clear_faults()) spdlog::error("cannot record the reset: {}", ec.message());
   (void)record_.add_event(job_ ? job_->id : 0, "fault.reset", -1, fault_.dump());
   fault_ = nullptr;
   // A job stays paused until resume; an idle cell is enabled again at once (it has nothing to move).
   mode_ = job_ ? Mode::kPaused : Mode::kIdle;
-  if (mode_ == Mode::kIdle) set_operational_all();
+  if (mode_ == Mode::kIdle) bank_.enable_all();
   emit({{"event", "fault.reset"}});
   return CommandReply::success({{"state", to_string(mode_)}});
 }
@@ -768,7 +622,7 @@ void Cell::external_alert(const std::string& source, const std::string& message)
 }
 
 void Cell::latch_fault(const std::string& code, const std::string& message) {
-  stop_all(true);
+  bank_.stop_all(true);
   if (mode_ == Mode::kFault) {
     spdlog::warn("fault (already latched): {}: {}", code, message);
     return;
@@ -786,44 +640,17 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
   emit({{"event", "fault"}, {"code", code}, {"message", message}, {"job", job}});
 }
 
-void Cell::stop_all(bool to_safe) {
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    links_[i]->cancel_queued_motion();  // a move queued this step must not follow the stop
-    if (!links_[i]->up()) continue;
-    links_[i]->call(p::StopRequest{}, [](std::error_code, p::Ack) {});
-    if (to_safe && live_[i].state != p::StationState::kFault)
-      links_[i]->call(p::SetStateRequest{p::StationState::kSafe}, [](std::error_code, p::TransitionReply) {});
-  }
-}
-
-void Cell::set_operational_all() {
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (!links_[i]->up() || live_[i].state == p::StationState::kFault) continue;
-    op_requested_[i] = true;
-    links_[i]->call(p::SetStateRequest{p::StationState::kOperational},
-                    [this, i](std::error_code, p::TransitionReply) { op_requested_[i] = false; });
-  }
-}
-
-void Cell::on_link_up(std::size_t i, const p::StateReply& st) {
+void Cell::on_link_up(std::size_t i, const p::StateReply& st, bool restarted) {
   // A station whose clock went back was restarted: a program it was running is lost, not done.
-  const bool restarted = seen_[i] && st.station_time_us < live_[i].station_time_us;
-  live_[i] = st;
-  seen_[i] = true;
   if (restarted && job_ && job_->cycle) {
     job_->resync = true;
-    spdlog::warn("job {}: station {} restarted; its program is run again on resume", job_->id,
-                 config_.stations[i].name);
+    spdlog::warn("job {}: station {} restarted; its program is run again on resume", job_->id, bank_.name(i));
   }
   if (st.state == p::StationState::kFault && mode_ != Mode::kFault)
-    latch_fault("station_fault", config_.stations[i].name + ": " + std::string(p::to_string(st.fault)));
+    latch_fault("station_fault", bank_.name(i) + ": " + std::string(p::to_string(st.fault)));
   // Only an idle cell enables a station that comes back: a job never restarts by itself.
-  if (mode_ == Mode::kIdle && st.state == p::StationState::kSafe) {
-    op_requested_[i] = true;
-    links_[i]->call(p::SetStateRequest{p::StationState::kOperational},
-                    [this, i](std::error_code, p::TransitionReply) { op_requested_[i] = false; });
-  }
-  emit({{"event", "link.up"}, {"station", config_.stations[i].name}});
+  if (mode_ == Mode::kIdle && st.state == p::StationState::kSafe) (void)bank_.enable(i);
+  emit({{"event", "link.up"}, {"station", bank_.name(i)}});
 }
 
 void Cell::on_link_down(std::size_t i, std::error_code ec) {
@@ -847,32 +674,21 @@ void Cell::shutdown(std::function<void()> done) {
   }
   stopping_ = true;
   timer_.cancel();
-  auto remaining = std::make_shared<int>(0);
-  auto finish = std::make_shared<std::function<void()>>(std::move(done));
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    if (!links_[i]->up()) continue;
-    ++*remaining;
-    links_[i]->call(p::StopRequest{}, [](std::error_code, p::Ack) {});
-    links_[i]->call(p::SetStateRequest{p::StationState::kSafe},
-                    [remaining, finish](std::error_code, p::TransitionReply) {
-                      if (--*remaining == 0 && *finish) (*finish)();
-                    });
-  }
-  if (*remaining == 0) boost::asio::post(io_, [finish] { if (*finish) (*finish)(); });
+  bank_.stop_and_safe_all(std::move(done));
 }
 
 std::array<Cell::RobotView, sim::kAgentCount> Cell::robots() const {
   std::array<RobotView, sim::kAgentCount> r{};
   for (std::size_t i = 0; i < sim::kAgentCount; ++i)
-    r[i] = {live_[i].base_y, live_[i].joints, live_[i].state, links_[i]->up()};
+    r[i] = {bank_.live()[i].base_y, bank_.live()[i].joints, bank_.live()[i].state, bank_.up(i)};
   return r;
 }
 
 json Cell::status() const {
   json robots = json::array();
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    const auto& st = live_[i];
-    if (!links_[i]->up()) {
+    const auto& st = bank_.live()[i];
+    if (!bank_.up(i)) {
       // No stale position: what is not read is not known.
       robots.push_back({{"name", config_.stations[i].name}, {"link", "down"}, {"state", "unknown"}, {"y", nullptr},
                         {"target_y", nullptr}, {"program", nullptr}, {"joints", nullptr}});
@@ -880,7 +696,7 @@ json Cell::status() const {
     }
     robots.push_back({{"name", config_.stations[i].name},
                       {"link", "up"},
-                      {"state", seen_[i] ? std::string(p::to_string(st.state)) : "unknown"},
+                      {"state", bank_.seen(i) ? std::string(p::to_string(st.state)) : "unknown"},
                       {"y", st.base_y},
                       {"target_y", st.target_y},
                       {"program", std::string(p::to_string(st.program))},
@@ -888,16 +704,13 @@ json Cell::status() const {
   }
   json j = {{"state", to_string(mode_)},
             {"fault", fault_},
-            {"controller", controller_->name()},
+            {"controller", controllers_.name()},
             {"time_scale", config_.time_scale},
             {"beam_length", config_.cell.beam_length},
             {"dt", config_.cell.dt},
             {"robots", robots},
             {"last_job", last_job_},
-            {"latency",
-             {{"read_five", percentiles(read_latency_us_)},
-              {"decide", percentiles(decide_latency_us_)},
-              {"step", percentiles(step_latency_us_)}}}};
+            {"latency", latency_json()}};
   if (job_) {
     const ActiveJob& a = *job_;
     const int in_progress = a.in_progress_plate >= 0 ? 1 : 0;
@@ -929,22 +742,17 @@ json Cell::status() const {
   } else {
     j["job"] = nullptr;
   }
-  if (!fallback_reason_.empty()) j["controller_fallback"] = fallback_reason_;
+  if (!controllers_.fallback_reason().empty()) j["controller_fallback"] = controllers_.fallback_reason();
   return j;
 }
 
+json Cell::latency_json() const {
+  return {{"read_five", to_json(read_ring_.summary())},
+          {"decide", to_json(decide_ring_.summary())},
+          {"step", to_json(step_ring_.summary())}};
+}
+
 json Cell::metrics() const {
-  json links = json::array();
-  for (const auto& l : links_)
-    links.push_back({{"name", l->name()},
-                     {"up", l->up()},
-                     {"connects", l->connects()},
-                     {"failures", l->failures()},
-                     {"frames_sent", l->frames_sent()},
-                     {"motion_cancelled", l->motion_cancelled()},
-                     {"frames_received", l->frames_received()},
-                     {"frames_rejected",
-                      {{"stale", l->stale_replies()}, {"unknown", l->unknown_replies()}, {"malformed", l->bad_frames()}}}});
   json faults = json::object();
   for (const auto& [code, n] : faults_by_kind_) faults[code] = n;
   return {{"loop_steps", loop_steps_},
@@ -959,17 +767,14 @@ json Cell::metrics() const {
           {"jobs_completed", jobs_completed_},
           {"faults_latched", faults_latched_},
           {"faults_by_kind", faults},
-          {"lookaheads", lookaheads_},
+          {"lookaheads", controllers_.lookaheads()},
           {"held_steps", held_steps_},
           {"plan_waits", plan_waits_},
-          {"fallbacks", fallbacks_},
+          {"fallbacks", controllers_.fallbacks()},
           {"catch_up_steps", catch_up_steps_},
           {"resyncs", resyncs_},
-          {"links", links},
-          {"latency",
-             {{"read_five", percentiles(read_latency_us_)},
-              {"decide", percentiles(decide_latency_us_)},
-              {"step", percentiles(step_latency_us_)}}}};
+          {"links", bank_.links_json()},
+          {"latency", latency_json()}};
 }
 
 json Cell::history(int limit) {

@@ -265,6 +265,11 @@ std::string render_metrics(const MetricsSnapshot& s) {
   counter_from(w, c, "plates_completed", "hbeam_plates_done_total", "Plates riveted and welded.");
   counter_from(w, c, "jobs_completed", "hbeam_jobs_done_total", "Jobs finished successfully.");
   counter_from(w, c, "lookaheads", "hbeam_lookaheads_total", "Lookahead predictions run.");
+  counter_from(w, c, "held_steps", "hbeam_plan_held_steps_total", "Steps the scheduler's robots waited for a trailing station.");
+  counter_from(w, c, "plan_waits", "hbeam_plan_waits_total", "Steps the plan waited for a station that matched none of its states.");
+  counter_from(w, c, "resyncs", "hbeam_plan_resyncs_total", "Times the plan was re-based on the stations after a wait.");
+  counter_from(w, c, "catch_up_steps", "hbeam_plan_catch_up_steps_total", "Plan steps taken for station steps that passed without a tick.");
+  counter_from(w, c, "fallbacks", "hbeam_controller_fallbacks_total", "Times the planner took over from the configured scheduler.");
   const auto kinds = c.is_object() ? c.find("faults_by_kind") : c.end();
   if (c.is_object() && kinds != c.end() && kinds->is_object()) {
     w.family("hbeam_faults_total", Type::kCounter, "Faults latched, by kind.");

@@ -1,9 +1,11 @@
 #pragma once
-/// @file The cell: the five station links, the control loop, the safety checks, and the job, whose
-/// plan (ProductionCycle, sim's Environment) the stations follow, and its record. Everything runs on
-/// one io_context thread, which owns all of this state; the lookahead runs on its own worker.
+/// @file The cell: the coordinator of the control loop. Each step it reads the stations (StationBank),
+/// checks them (SafetyGuard), steps the job's plan (ProductionCycle, sim's Environment) with the
+/// controller deciding (ControllerSelector), sends what the plan asks, and keeps the job's record and
+/// the operator's commands. Everything runs on one io_context thread, which owns all of this state;
+/// the lookahead runs on its own worker.
 
-#include "hbeam/daemon/station_link.hpp"  // first: Asio headers
+#include "hbeam/daemon/station_bank.hpp"  // first: Asio headers
 
 #include <array>
 #include <cstdint>
@@ -15,14 +17,15 @@
 #include <string>
 #include <vector>
 
+#include "hbeam/daemon/controller_selector.hpp"
 #include "hbeam/daemon/daemon_config.hpp"
+#include "hbeam/daemon/latency_ring.hpp"
 #include "hbeam/daemon/lookahead_worker.hpp"
 #include "hbeam/daemon/production_cycle.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/prometheus.hpp"
-#include "hbeam/policy/model_file.hpp"
+#include "hbeam/daemon/safety_guard.hpp"
 #include "hbeam/sim/cell_rules.hpp"
-#include "hbeam/sim/controller.hpp"
 
 namespace hbeam::daemon {
 
@@ -117,8 +120,6 @@ class Cell {
   [[nodiscard]] std::uint64_t loop_steps() const noexcept { return loop_steps_; }
 
  private:
-  /// Which scheduler the configuration asks for.
-  enum class ControllerKind { kFixed, kLowestFirst, kPlanner, kModel };
   struct ActiveJob {
     std::int64_t id = 0;
     sim::Job job;
@@ -145,6 +146,8 @@ class Cell {
   void schedule_tick();
   void on_reads_done();
   void advance_job();
+  [[nodiscard]] int stations_clock(bool rebase);
+  void record_step_timing(std::chrono::steady_clock::time_point decide_start);
   void begin_plan(const Prediction& prediction);
   void on_event(const CycleEvent& event);
   void supervise(const CycleStep& step);
@@ -153,31 +156,23 @@ class Cell {
   void dispatch(const std::array<StationIntent, sim::kAgentCount>& intents);
   void start_program(std::size_t agent, protocol::ProgramKind kind, std::uint32_t plate_id);
   void latch_fault(const std::string& code, const std::string& message);
-  void stop_all(bool to_safe);
-  void set_operational_all();
-  void on_link_up(std::size_t i, const protocol::StateReply& st);
+  void on_link_up(std::size_t i, const protocol::StateReply& st, bool restarted);
   void on_link_down(std::size_t i, std::error_code ec);
   void emit(nlohmann::json event);
   void request_lookahead(bool at_start);
   void on_lookahead(const LookaheadResult& result);
-  [[nodiscard]] std::optional<std::string> not_ready_reason() const;
   [[nodiscard]] sim::CellState start_state() const;
-  [[nodiscard]] std::array<StationView, sim::kAgentCount> station_views() const noexcept;
-  [[nodiscard]] std::unique_ptr<sim::Controller> make_controller(ControllerKind kind) const;
+  [[nodiscard]] nlohmann::json latency_json() const;
 
   boost::asio::io_context& io_;
   DaemonConfig config_;
   ProductionRecord& record_;
-  std::array<std::unique_ptr<StationLink>, sim::kAgentCount> links_;
+  prometheus::CellHistograms histograms_;  // before bank_: its links observe into it
+  StationBank bank_;
+  SafetyGuard guard_;
+  ControllerSelector controllers_;
   boost::asio::steady_timer timer_;
   std::chrono::steady_clock::time_point next_tick_{};
-  std::optional<policy::Model> model_;  // the learned model, when loadable
-  ControllerKind primary_kind_ = ControllerKind::kPlanner;  // what the configuration asks for
-  std::unique_ptr<sim::Controller> controller_;  // deciding the cell now (the primary or the planner)
-  bool on_fallback_ = false;
-  std::string fallback_reason_;
-  std::unique_ptr<LookaheadWorker> lookahead_;
-  std::uint64_t lookahead_tag_ = 0;
 
   Mode mode_ = Mode::kIdle;
   Mode mode_before_fault_ = Mode::kIdle;
@@ -186,20 +181,12 @@ class Cell {
   std::uint64_t job_generation_ = 0;
   nlohmann::json last_job_ = nullptr;
 
-  std::array<protocol::StateReply, sim::kAgentCount> live_{};
-  std::array<bool, sim::kAgentCount> read_ok_{};
-  std::array<bool, sim::kAgentCount> seen_{};
-  std::array<bool, sim::kAgentCount> op_requested_{};
-  std::array<bool, sim::kAgentCount> read_pending_{};
   // The stations' clocks when the plan was last re-based, and the job and plan steps then: the plan
   // keeps the fastest station's clock from there.
   std::array<std::uint64_t, sim::kAgentCount> clock_base_{};
   int clock_base_job_step_ = 0;
   int clock_base_plan_step_ = 0;
   bool stepped_last_tick_ = false;  // the previous tick advanced the job (else the base is stale)
-  bool step_in_flight_ = false;
-  int pending_reads_ = 0;
-  std::chrono::steady_clock::time_point read_started_{};
   bool stopping_ = false;
   EventSink events_;
 
@@ -215,21 +202,15 @@ class Cell {
   std::uint64_t plates_completed_ = 0;
   std::uint64_t jobs_completed_ = 0;
   std::uint64_t faults_latched_ = 0;
-  std::uint64_t lookaheads_ = 0;
   std::uint64_t held_steps_ = 0;       // steps the policy's agents waited for a trailing station
   std::uint64_t plan_waits_ = 0;       // steps the plan waited for a station that matched none of its states
-  std::uint64_t fallbacks_ = 0;
-  std::uint64_t catch_up_steps_ = 0;
-  std::uint64_t resyncs_ = 0;          // plans re-based on the stations after a wait   // plan steps taken for station steps that passed without a tick
-  std::vector<std::uint32_t> read_latency_us_;    // ring
-  std::vector<std::uint32_t> decide_latency_us_;  // ring
-  std::size_t read_latency_next_ = 0;
-  std::size_t decide_latency_next_ = 0;
-  std::vector<std::uint32_t> step_latency_us_;  // ring
-  std::size_t step_latency_next_ = 0;
+  std::uint64_t catch_up_steps_ = 0;   // plan steps taken for station steps that passed without a tick
+  std::uint64_t resyncs_ = 0;          // plans re-based on the stations after a wait
+  LatencyRing read_ring_;
+  LatencyRing decide_ring_;
+  LatencyRing step_ring_;
   std::uint32_t last_read_us_ = 0;
   StepTiming last_step_{};
-  prometheus::CellHistograms histograms_;
   std::map<std::string, std::uint64_t, std::less<>> faults_by_kind_;
   std::function<void(const StepTiming&)> step_observer_;
 };

@@ -1,0 +1,83 @@
+#include "hbeam/daemon/controller_selector.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include "hbeam/policy/learned_controller.hpp"
+#include "hbeam/sim/fixed_policy.hpp"
+#include "hbeam/sim/lowest_first_policy.hpp"
+#include "hbeam/sim/observation.hpp"
+#include "hbeam/sim/planner.hpp"
+
+namespace hbeam::daemon {
+
+ControllerSelector::ControllerSelector(boost::asio::any_io_executor ex, const DaemonConfig& config,
+                                       LookaheadWorker::Handler on_result) {
+  const std::string& wanted = config.controller;
+  if (wanted == "fixed") {
+    primary_ = Kind::kFixed;
+  } else if (wanted == "lowest-first") {
+    primary_ = Kind::kLowestFirst;
+  } else if (wanted == "planner" || (wanted.empty() && config.model.empty())) {
+    primary_ = Kind::kPlanner;
+  } else {
+    primary_ = Kind::kModel;
+    try {
+      model_ = policy::load_model(config.model, static_cast<std::uint32_t>(sim::kObservationLayoutVersion));
+      auto probe = std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
+      spdlog::info("controller: learned model '{}' ({})", config.model, probe->name());
+    } catch (const std::exception& e) {
+      model_.reset();
+      primary_ = Kind::kPlanner;
+      fallback_reason_ = e.what();
+      spdlog::warn("controller: model '{}' cannot be used ({}); the planner decides", config.model, e.what());
+    }
+  }
+  active_ = make(primary_);
+  if (primary_ != Kind::kModel) spdlog::info("controller: {}", active_->name());
+  lookahead_ = std::make_unique<LookaheadWorker>(ex, config.cell, make(primary_), std::move(on_result));
+}
+
+ControllerSelector::~ControllerSelector() { stop(); }
+
+void ControllerSelector::stop() { lookahead_.reset(); }  // joins the worker before the model goes
+
+std::unique_ptr<sim::Controller> ControllerSelector::make(Kind kind) const {
+  switch (kind) {
+    case Kind::kFixed: return std::make_unique<sim::FixedPolicy>();
+    case Kind::kLowestFirst: return std::make_unique<sim::LowestFirstPolicy>();
+    case Kind::kModel:
+      if (model_) return std::make_unique<policy::LearnedController>(*model_, policy::algorithm_name(*model_));
+      break;
+    case Kind::kPlanner: break;
+  }
+  return std::make_unique<sim::Planner>();
+}
+
+std::string ControllerSelector::fall_back(const std::string& reason) {
+  ++fallbacks_;
+  on_fallback_ = true;
+  fallback_reason_ = reason;
+  std::string from = active_->name();
+  active_ = make(Kind::kPlanner);
+  return from;
+}
+
+void ControllerSelector::restore_primary() {
+  if (!on_fallback_) return;
+  on_fallback_ = false;
+  active_ = make(primary_);
+}
+
+std::uint64_t ControllerSelector::submit_lookahead(const sim::Job& job, const sim::CellState& state, bool at_start) {
+  ++lookaheads_;
+  LookaheadRequest rq;
+  rq.tag = ++tag_;
+  rq.job = job;
+  rq.state = state;
+  rq.primary = !on_fallback_;
+  rq.planner_if_failed = at_start;
+  if (lookahead_) lookahead_->submit(std::move(rq));
+  return tag_;
+}
+
+}  // namespace hbeam::daemon
