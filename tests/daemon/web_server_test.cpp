@@ -123,6 +123,8 @@ json fake_cell_metrics(std::uint64_t steps) {
           {"jobs_completed", 1},
           {"faults_by_kind", {{"estop", 1}, {"link_lost", 2}}},
           {"lookaheads", 7},
+          {"fallbacks", 1},
+          {"resyncs", 4},
           {"links",
            json::array({{{"name", "G"}, {"up", true}, {"connects", 2}, {"failures", 1}},
                         {{"name", "W\"1\\\n"}, {"up", false}, {"connects", 0}, {"failures", 0},
@@ -187,6 +189,8 @@ TEST(Prometheus, RenderReadsTheCellMetrics) {
   EXPECT_EQ(sample_value(text, "hbeam_control_steps_total"), 123.0);
   EXPECT_EQ(sample_value(text, "hbeam_plates_done_total"), 5.0);
   EXPECT_EQ(sample_value(text, "hbeam_jobs_done_total"), 1.0);
+  EXPECT_EQ(sample_value(text, "hbeam_controller_fallbacks_total"), 1.0);
+  EXPECT_EQ(sample_value(text, "hbeam_plan_resyncs_total"), 4.0);
   EXPECT_EQ(sample_value(text, "hbeam_faults_total{kind=\"link_lost\"}"), 2.0);
   EXPECT_EQ(sample_value(text, "hbeam_link_reconnects_total{station=\"G\"}"), 1.0);
   EXPECT_EQ(sample_value(text, "hbeam_frames_rejected_total{station=\"W\\\"1\\\\\\n\",reason=\"stale\"}"), 2.0);
