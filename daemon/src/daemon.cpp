@@ -14,6 +14,7 @@
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/record_reader.hpp"
 #include "hbeam/daemon/status_server.hpp"
+#include "hbeam/daemon/telemetry_ticker.hpp"
 #include "hbeam/daemon/twin_server.hpp"
 #include "hbeam/daemon/web_server.hpp"
 #include "hbeam/station/station_server.hpp"
@@ -108,8 +109,7 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   const tcp::endpoint twin_ep(status_ep.address(), config_.twin_port);
   try {
     twin_ = std::make_unique<TwinServer>(
-        io_, twin_ep, to, [this] { return cell_telemetry(*cell_, config_, started_); },
-        [this](const std::string& peer, const std::string& reason) {
+        io_, twin_ep, to, [this](const std::string& peer, const std::string& reason) {
           cell_->external_alert("twin " + peer, reason);
           return nlohmann::json{{"ok", true}, {"state", to_string(cell_->mode())}};
         });
@@ -134,14 +134,8 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
   wo.max_clients = config_.web_max_clients;
   wo.max_message = std::min<std::size_t>(config_.max_line, wo.max_message);
   wo.write_timeout = config_.client_write_timeout;
-  wo.telemetry_period = to.telemetry_period;  // the twin stream's rate
-  WebServer::Callbacks wc;
+  WebServer::Callbacks wc;  // no telemetry callback: the daemon's ticker publishes it
   wc.status = [this] { return cell_->status(); };
-  wc.telemetry = [this] {
-    nlohmann::json t = cell_telemetry(*cell_, config_, started_);
-    t["step_us"] = cell_->last_step().step_us;  // the page's latency plot
-    return t;
-  };
   const auto stall_after = std::max<std::chrono::milliseconds>(
       std::chrono::milliseconds(1000),
       std::chrono::duration_cast<std::chrono::milliseconds>(20 * config_.step_period()));
@@ -166,6 +160,7 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
                       e.code().message());
   }
   web_port_ = web_->local_endpoint().port();
+  telemetry_ = std::make_unique<TelemetryTicker>(io_, to.telemetry_period, [this] { publish_telemetry(); });
 
   cell_->set_event_sink([this](const nlohmann::json& event) {
     const nlohmann::json e = twin_event(event, config_, started_);
@@ -191,6 +186,7 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
 Daemon::~Daemon() {
   if (station_io_) station_io_->stop();
   if (station_thread_.joinable()) station_thread_.join();
+  telemetry_.reset();
   status_.reset();
   if (cell_) cell_->set_event_sink(nullptr);
   web_.reset();
@@ -208,6 +204,19 @@ std::vector<tcp::endpoint> Daemon::emulated_endpoints() const {
 void Daemon::request_stop() {
   stop_requested_ = true;
   asio::post(io_, [this] { shutdown(); });
+}
+
+// One sample of the robots per period, the same for both streams; with nobody listening nothing is built.
+void Daemon::publish_telemetry() {
+  const bool to_twin = twin_ && twin_->clients() > 0;
+  const bool to_web = web_ && web_->clients() > 0;
+  if (!to_twin && !to_web) return;
+  nlohmann::json sample = cell_telemetry(*cell_, config_, started_);
+  if (to_twin) twin_->publish_telemetry(sample);
+  if (to_web) {
+    sample["step_us"] = cell_->last_step().step_us;  // the page's latency plot
+    web_->publish_telemetry(std::move(sample));
+  }
 }
 
 void Daemon::arm_watchdog() {
@@ -232,6 +241,7 @@ int Daemon::run() {
   status_->start();
   twin_->start();
   web_->start();
+  telemetry_->start();
   cell_->start();
   if (sd_watchdog_enabled(0, &watchdog_usec_) <= 0) watchdog_usec_ = 0;
   arm_watchdog();
@@ -255,6 +265,7 @@ void Daemon::shutdown() {
   status_->stop();
   twin_->stop();
   web_->stop();
+  telemetry_->stop();
   watchdog_timer_.cancel();
   cell_->shutdown([this] {
     record_->checkpoint();

@@ -47,16 +47,11 @@ constexpr std::size_t kMaxBatch = 64;
 }  // namespace
 
 struct TwinServer::Core : std::enable_shared_from_this<TwinServer::Core> {
-  Core(asio::io_context& io, const tcp::endpoint& ep, Options o, TelemetrySource t, AlertHandler a)
-      : acceptor(io, ep), timer(io), options(o), telemetry(std::move(t)), alert(std::move(a)), reserve(o.reserve_clients) {}
+  Core(asio::io_context& io, const tcp::endpoint& ep, Options o, AlertHandler a)
+      : acceptor(io, ep), options(o), alert(std::move(a)), reserve(o.reserve_clients) {}
   void admit(tcp::socket socket);
-  void schedule_telemetry();
-  void send_telemetry();
   AcceptLoop acceptor;
-  asio::steady_timer timer;
-  Clock::time_point next_telemetry{};
   Options options;
-  TelemetrySource telemetry;
   AlertHandler alert;
   std::set<std::shared_ptr<TwinSession>> sessions;
   PeerCounts peers;
@@ -388,33 +383,8 @@ void TwinServer::Core::admit(tcp::socket socket) {
   s->start();
 }
 
-void TwinServer::Core::schedule_telemetry() {
-  if (stopped) return;
-  next_telemetry += options.telemetry_period;
-  const auto now = Clock::now();
-  if (next_telemetry < now) next_telemetry = now;  // late: send at once, do not catch up
-  timer.expires_at(next_telemetry);
-  timer.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-    if (ec || self->stopped) return;
-    self->send_telemetry();
-    self->schedule_telemetry();
-  });
-}
-
-void TwinServer::Core::send_telemetry() {
-  if (sessions.empty() || !telemetry) return;  // nobody listens: build nothing
-  json body = telemetry();
-  if (!body.is_object()) return;
-  body["type"] = "telemetry";
-  body["seq"] = ++counters.telemetry_built;
-  const Message m = make_message(body);
-  auto current = sessions;  // a write may close a session
-  for (const auto& s : current) s->push_telemetry(m);
-}
-
-TwinServer::TwinServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options,
-                       TelemetrySource telemetry, AlertHandler alert)
-    : core_(std::make_shared<Core>(io, endpoint, options, std::move(telemetry), std::move(alert))) {
+TwinServer::TwinServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options, AlertHandler alert)
+    : core_(std::make_shared<Core>(io, endpoint, options, std::move(alert))) {
   if (options.telemetry_period <= std::chrono::nanoseconds::zero())
     throw std::invalid_argument("TwinServer: telemetry_period must be positive");
   if (options.max_clients == 0 || options.max_queued_events == 0 || options.max_line == 0)
@@ -428,15 +398,12 @@ void TwinServer::start() {
   core_->acceptor.start([weak](tcp::socket socket) {
     if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
   });
-  core_->next_telemetry = Clock::now();
-  core_->schedule_telemetry();
 }
 
 void TwinServer::stop() {
   if (core_->stopped) return;
   core_->stopped = true;
   core_->acceptor.stop();
-  core_->timer.cancel();
   auto sessions = core_->sessions;
   for (const auto& s : sessions) s->close();
   core_->sessions.clear();
@@ -452,7 +419,17 @@ void TwinServer::publish_event(const json& event) {
   for (const auto& s : current) s->push_event(m);
 }
 
+void TwinServer::publish_telemetry(json body) {
+  if (core_->stopped || core_->sessions.empty() || !body.is_object()) return;  // nobody listens: build nothing
+  body["type"] = "telemetry";
+  body["seq"] = ++core_->counters.telemetry_built;
+  const Message m = make_message(body);
+  auto current = core_->sessions;  // a write may close a session
+  for (const auto& s : current) s->push_telemetry(m);
+}
+
 tcp::endpoint TwinServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
+std::size_t TwinServer::clients() const noexcept { return core_->sessions.size(); }
 
 TwinServer::Counters TwinServer::counters() const {
   Counters c = core_->counters;

@@ -15,6 +15,7 @@
 #include "hbeam/daemon/outbound_queue.hpp"
 #include "hbeam/daemon/prometheus.hpp"
 #include "hbeam/daemon/server_guard.hpp"
+#include "hbeam/daemon/telemetry_ticker.hpp"
 
 namespace hbeam::daemon {
 
@@ -25,7 +26,6 @@ namespace websocket = beast::websocket;
 namespace fs = std::filesystem;
 using asio::ip::tcp;
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
 using Message = OutboundQueue::Message;
 
 namespace {
@@ -309,9 +309,9 @@ class WsSession;
 
 struct WebServer::Core : std::enable_shared_from_this<WebServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, Callbacks c)
-      : acceptor(io, ep), timer(io), options(std::move(o)), callbacks(std::move(c)), reserve(options.reserve_connections) {}
+      : acceptor(io, ep), options(std::move(o)), callbacks(std::move(c)), reserve(options.reserve_connections) {}
   void admit(tcp::socket socket);
-  void schedule_telemetry();
+  void publish_telemetry(json body);
   void fan_out(const Message& m, bool telemetry);
   std::uint64_t add_connection(const std::shared_ptr<Connection>& c) {
     connections[++next_id] = c;
@@ -320,8 +320,7 @@ struct WebServer::Core : std::enable_shared_from_this<WebServer::Core> {
   void remove_connection(std::uint64_t id) { connections.erase(id); }
 
   AcceptLoop acceptor;
-  asio::steady_timer timer;
-  Clock::time_point next_telemetry{};
+  std::unique_ptr<TelemetryTicker> ticker;  // only with Options::telemetry_period and Callbacks::telemetry
   Options options;
   Callbacks callbacks;
   PeerCounts peers;     // open connections per address (HTTP and WebSocket)
@@ -790,29 +789,11 @@ void WebServer::Core::fan_out(const Message& m, bool telemetry) {
   for (const auto& s : current) s->push(m, telemetry);
 }
 
-void WebServer::Core::schedule_telemetry() {
-  if (stopped || options.telemetry_period <= std::chrono::nanoseconds::zero() || !callbacks.telemetry) return;
-  next_telemetry += options.telemetry_period;
-  const auto now = Clock::now();
-  if (next_telemetry < now) next_telemetry = now;  // late: send at once, do not catch up
-  timer.expires_at(next_telemetry);
-  timer.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-    if (ec || self->stopped) return;
-    if (!self->sessions.empty()) {  // nobody listens: build nothing
-      json body;
-      try {
-        body = self->callbacks.telemetry();
-      } catch (const std::exception& e) {
-        spdlog::error("web telemetry: {}", e.what());
-      }
-      if (body.is_object()) {
-        body["type"] = "telemetry";
-        body["seq"] = ++self->telemetry_seq;
-        self->fan_out(make_message(body.dump(-1, ' ', false, json::error_handler_t::replace)), true);
-      }
-    }
-    self->schedule_telemetry();
-  });
+void WebServer::Core::publish_telemetry(json body) {
+  if (stopped || sessions.empty() || !body.is_object()) return;  // nobody listens: build nothing
+  body["type"] = "telemetry";
+  body["seq"] = ++telemetry_seq;
+  fan_out(make_message(body.dump(-1, ' ', false, json::error_handler_t::replace)), true);
 }
 
 WebServer::WebServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options, Callbacks callbacks) {
@@ -832,6 +813,14 @@ WebServer::WebServer(asio::io_context& io, const tcp::endpoint& endpoint, Option
   core_ = std::make_shared<Core>(io, endpoint, std::move(options), std::move(callbacks));
   core_->root = std::move(root);
   core_->bound = core_->acceptor.local_endpoint();
+  if (core_->options.telemetry_period > std::chrono::nanoseconds::zero() && core_->callbacks.telemetry) {
+    std::weak_ptr<Core> weak = core_;
+    core_->ticker = std::make_unique<TelemetryTicker>(io, core_->options.telemetry_period, [weak] {
+      auto core = weak.lock();
+      if (!core || core->sessions.empty()) return;  // nobody listens: build nothing
+      core->publish_telemetry(core->callbacks.telemetry());
+    });
+  }
 }
 
 WebServer::~WebServer() { stop(); }
@@ -841,15 +830,14 @@ void WebServer::start() {
   core_->acceptor.start([weak](tcp::socket socket) {
     if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
   });
-  core_->next_telemetry = Clock::now();
-  core_->schedule_telemetry();
+  if (core_->ticker) core_->ticker->start();
 }
 
 void WebServer::stop() {
   if (core_->stopped) return;
   core_->stopped = true;
   core_->acceptor.stop();
-  core_->timer.cancel();
+  if (core_->ticker) core_->ticker->stop();
   core_->reserve.close_all();
   std::vector<std::shared_ptr<Connection>> open;
   for (const auto& [id, weak] : core_->connections)
@@ -872,7 +860,10 @@ void WebServer::publish_event(const json& event) {
   core_->fan_out(make_message(e.dump(-1, ' ', false, json::error_handler_t::replace)), false);
 }
 
+void WebServer::publish_telemetry(json body) { core_->publish_telemetry(std::move(body)); }
+
 tcp::endpoint WebServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
+std::size_t WebServer::clients() const noexcept { return core_->sessions.size(); }
 
 WebServer::Counters WebServer::counters() const {
   Counters c = core_->counters;

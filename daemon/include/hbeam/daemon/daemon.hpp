@@ -1,7 +1,7 @@
 #pragma once
 /// @file hbeamd as a library: the io_context, the emulated stations (with --emulate), the cell, the
 /// production record, the status server, the twin stream server, the web server (page, /ws, /metrics,
-/// /healthz), signals and systemd notifications.
+/// /healthz), the one telemetry ticker that feeds both streams, signals and systemd notifications.
 
 #include "hbeam/station/detail/asio.hpp"  // first: see there
 
@@ -24,6 +24,7 @@ namespace hbeam::daemon {
 class Cell;
 class ProductionRecord;
 class StatusServer;
+class TelemetryTicker;
 class TwinServer;
 class WebServer;
 
@@ -58,6 +59,7 @@ class Daemon {
  private:
   void shutdown();
   void arm_watchdog();
+  void publish_telemetry();
 
   DaemonConfig config_;
   std::string token_;
@@ -71,6 +73,7 @@ class Daemon {
   std::unique_ptr<StatusServer> status_;
   std::unique_ptr<TwinServer> twin_;
   std::unique_ptr<WebServer> web_;
+  std::unique_ptr<TelemetryTicker> telemetry_;  // one sample per period, to the twin and the web streams
   std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
   boost::asio::signal_set signals_;
   boost::asio::steady_timer watchdog_timer_;

@@ -1,6 +1,6 @@
 #pragma once
-/// @file The digital-twin stream: JSON lines over TCP. Every client receives telemetry at a fixed rate
-/// and the cell's events; a client may send a collision-risk alert. A slow client never slows the
+/// @file The digital-twin stream: JSON lines over TCP. Every client receives the telemetry the caller
+/// publishes (the daemon's TelemetryTicker, at a fixed rate) and the cell's events; a client may send a collision-risk alert. A slow client never slows the
 /// caller's io_context or grows memory: each has a bounded event queue and keeps only the newest
 /// telemetry waiting; what does not fit is dropped and counted.
 
@@ -26,7 +26,8 @@ class TwinServer {
  public:
   /// Limits, rate and deadlines (wall time unless said otherwise).
   struct Options {
-    std::chrono::nanoseconds telemetry_period{std::chrono::milliseconds(20)};  ///< wall time between telemetry
+    /// Wall time between the caller's telemetry (its TelemetryTicker's period; reported in the metrics).
+    std::chrono::nanoseconds telemetry_period{std::chrono::milliseconds(20)};
     std::size_t max_clients = 128;                    ///< normal slots; further connections get the reserve lane
     std::size_t max_clients_per_peer = 16;            ///< normal slots per non-loopback address (0: no limit)
     std::size_t reserve_clients = 8;                  ///< reserve lane connections (one alert line each)
@@ -41,8 +42,6 @@ class TwinServer {
     int send_buffer_bytes = 65536;                    ///< SO_SNDBUF per client: bounds kernel memory too; 0 = default
   };
 
-  /// Builds a telemetry message's body (everything but "type" and "seq").
-  using TelemetrySource = std::function<nlohmann::json()>;
   /// Handles an alert from client `peer` with `reason` (already made safe); returns the reply object's extra fields.
   using AlertHandler = std::function<nlohmann::json(const std::string& peer, const std::string& reason)>;
 
@@ -68,19 +67,24 @@ class TwinServer {
 
   /// Binds and listens on endpoint (throws boost::system::system_error, e.g. port in use).
   TwinServer(boost::asio::io_context& io, const boost::asio::ip::tcp::endpoint& endpoint, Options options,
-             TelemetrySource telemetry, AlertHandler alert);
+             AlertHandler alert);
   ~TwinServer();
   TwinServer(const TwinServer&) = delete;
   TwinServer& operator=(const TwinServer&) = delete;
 
-  /// Starts accepting and the telemetry timer.
+  /// Starts accepting.
   void start();
-  /// Stops accepting and the timer, closes every client.
+  /// Stops accepting, closes every client.
   void stop();
+  /// Sends a telemetry body (an object; "type":"telemetry" and "seq" are added) to every client, where
+  /// it replaces any telemetry still unsent. With no client nothing is built.
+  void publish_telemetry(nlohmann::json body);
   /// Sends an event (an object; "type":"event" is added) to every client.
   void publish_event(const nlohmann::json& event);
   /// The bound endpoint (real port when bound to 0).
   [[nodiscard]] boost::asio::ip::tcp::endpoint local_endpoint() const;
+  /// Clients connected now (those telemetry goes to).
+  [[nodiscard]] std::size_t clients() const noexcept;
   /// The counters now.
   [[nodiscard]] Counters counters() const;
   /// The counters and each client's own figures as JSON (for the metrics reply).

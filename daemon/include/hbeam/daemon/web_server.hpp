@@ -49,8 +49,8 @@ class WebServer {
     std::filesystem::path web_root;                  ///< static files; empty: no static files (404)
     std::size_t max_file = 8U << 20U;                ///< larger static files are refused (bounds a response)
     int send_buffer_bytes = 65536;                   ///< SO_SNDBUF per connection; 0 = default
-    /// Wall time between telemetry messages the server builds itself from Callbacks::telemetry; zero: none
-    /// (the caller publishes telemetry).
+    /// Wall time between telemetry messages the server builds itself (its own TelemetryTicker) from
+    /// Callbacks::telemetry; zero: none (the caller publishes telemetry, as the daemon does).
     std::chrono::nanoseconds telemetry_period{0};
   };
 
@@ -93,7 +93,7 @@ class WebServer {
   WebServer(const WebServer&) = delete;
   WebServer& operator=(const WebServer&) = delete;
 
-  /// Starts accepting (and the telemetry timer when configured).
+  /// Starts accepting (and the telemetry ticker when configured).
   void start();
   /// Stops accepting, closes every connection.
   void stop();
@@ -103,6 +103,11 @@ class WebServer {
   void publish(std::string_view json_line);
   /// Sends an event object ("type":"event" is added) to every WebSocket client.
   void publish_event(const nlohmann::json& event);
+  /// Sends a telemetry body (an object; "type":"telemetry" and "seq" are added) to every WebSocket
+  /// client, where it replaces any telemetry still unsent. With no client nothing is built.
+  void publish_telemetry(nlohmann::json body);
+  /// WebSocket clients connected now (those telemetry goes to).
+  [[nodiscard]] std::size_t clients() const noexcept;
   /// The bound endpoint (real port when bound to 0).
   [[nodiscard]] boost::asio::ip::tcp::endpoint local_endpoint() const;
   /// The counters now.
