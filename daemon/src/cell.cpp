@@ -302,6 +302,12 @@ void Cell::advance_job() {
 void Cell::on_event(const CycleEvent& event) {
   ActiveJob& j = *job_;
   j.last_event_step = j.step;
+  // The lookahead's next event may be this one: until a fresh prediction is in, no event is
+  // expected by a given step (else a prediction made before this event would call the cell late).
+  if (event.kind != CycleEvent::Kind::kJobDone) {
+    j.next_event_predicted = -1;
+    request_lookahead(false);
+  }
   switch (event.kind) {
     case CycleEvent::Kind::kPlateStart: {
       const std::string& wname = config_.stations[static_cast<std::size_t>(event.welder)].name;
