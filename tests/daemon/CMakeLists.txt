@@ -15,7 +15,7 @@ hbeam_add_test(test_daemon
     station_link_test.cpp
     fault_proxy.cpp fault_proxy_test.cpp fault_scenarios_test.cpp crash_loop_test.cpp
     log_registry_first.cpp
-    access_test.cpp
+    access_test.cpp safety_random_test.cpp
     production_cycle_test.cpp
     safety_guard_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)

@@ -78,6 +78,9 @@ struct FaultProxy::Core : std::enable_shared_from_this<FaultProxy::Core> {
   std::atomic<std::uint64_t> refused{0};
   std::atomic<std::uint64_t> cuts{0};
   std::atomic<std::size_t> open{0};
+  std::mutex log_mutex;  // guards frame_log
+  std::array<std::vector<FaultProxy::FrameRecord>, 2> frame_log{};
+  std::array<std::atomic<std::uint64_t>, 2> frame_log_dropped{};
   std::set<std::shared_ptr<Session>> sessions;  // io thread only
   bool stopped = false;                         // io thread only
 };
@@ -92,6 +95,7 @@ class Session : public std::enable_shared_from_this<Session> {
         target_(client_.get_executor()),
         connect_timer_(client_.get_executor()),
         core_(std::move(core)),
+        id_(core_->accepted.load() + 1),
         pipes_{Pipe(client_.get_executor()), Pipe(client_.get_executor())} {}
 
   void start() {
@@ -153,6 +157,7 @@ class Session : public std::enable_shared_from_this<Session> {
   struct Item {
     Clock::time_point release;
     std::string bytes;
+    Clock::time_point read_at;  // when the chunk was read from its sender
   };
   struct Pipe {
     explicit Pipe(const asio::any_io_executor& ex) : timer(ex), hold_timer(ex) {}
@@ -209,7 +214,8 @@ class Session : public std::enable_shared_from_this<Session> {
       chunk[n / 2] = static_cast<char>(chunk[n / 2] ^ 0x5A);
       ++c.bytes_corrupted;
     }
-    auto release = Clock::now() + s.delay;
+    const auto read_at = Clock::now();
+    auto release = read_at + s.delay;
     if (s.delay.count() > 0) ++c.chunks_delayed;
     if (!p.queue.empty()) release = std::max(release, p.queue.back().release);  // order is kept
     const int copies = s.duplicate ? 2 : 1;
@@ -217,7 +223,7 @@ class Session : public std::enable_shared_from_this<Session> {
     if (hold) {
       ++c.chunks_held;
       p.queued += chunk.size();
-      p.held = Item{release, std::move(chunk)};
+      p.held = Item{release, std::move(chunk), read_at};
       p.hold_timer.expires_after(s.reorder_window);
       p.hold_timer.async_wait([self = shared_from_this(), d](const boost::system::error_code& ec) {
         if (ec || self->closed_) return;  // cancelled: the chunk was swapped, released or closed
@@ -228,7 +234,7 @@ class Session : public std::enable_shared_from_this<Session> {
     }
     for (int k = 0; k < copies; ++k) {
       p.queued += chunk.size();
-      p.queue.push_back({release, chunk});
+      p.queue.push_back({release, chunk, read_at});
     }
     if (p.held) {  // this chunk overtook the held one, which now follows it
       ++c.chunks_reordered;
@@ -269,18 +275,20 @@ class Session : public std::enable_shared_from_this<Session> {
                         c.bytes_out += n;
                         ++c.chunks_out;
                         const std::string bytes = std::move(pp.queue.front().bytes);
+                        const auto read_at = pp.queue.front().read_at;
                         pp.queue.pop_front();
                         pp.queued -= bytes.size();
-                        if (self->count_frames(d, bytes)) return self->core_->cut_all();
+                        if (self->count_frames(d, bytes, read_at)) return self->core_->cut_all();
                         self->read(d);  // it may have paused on a full queue
                         self->write(d);
                       });
   }
 
-  /// Counts the frames in what was written; true when an armed cut fired.
-  bool count_frames(Direction d, const std::string& bytes) {
+  /// Counts and logs the frames in what was written; true when an armed cut fired.
+  bool count_frames(Direction d, const std::string& bytes, Clock::time_point read_at) {
     Pipe& p = pipes_[dir_index(d)];
     AtomicCounters& c = core_->counters[dir_index(d)];
+    const auto written_at = Clock::now();
     for (char ch : bytes) p.decode.push_back(static_cast<std::uint8_t>(ch));
     bool cut = false;
     std::size_t head = 0;
@@ -291,6 +299,7 @@ class Session : public std::enable_shared_from_this<Session> {
         ++c.frames_out;
         const auto fn = static_cast<std::uint8_t>(r.frame.header.function);
         ++c.by_function[fn];
+        log_frame(d, {read_at, written_at, fn, id_});
         std::lock_guard lock(core_->mutex);
         Settings& s = core_->settings[dir_index(d)];
         if (s.cut_armed && s.cut_function == fn) {
@@ -306,10 +315,21 @@ class Session : public std::enable_shared_from_this<Session> {
     return cut;
   }
 
+  void log_frame(Direction d, const FaultProxy::FrameRecord& r) {
+    std::lock_guard lock(core_->log_mutex);
+    auto& log = core_->frame_log[dir_index(d)];
+    if (log.size() >= FaultProxy::kMaxFrameLog) {
+      ++core_->frame_log_dropped[dir_index(d)];
+      return;
+    }
+    log.push_back(r);
+  }
+
   tcp::socket client_;
   tcp::socket target_;
   asio::steady_timer connect_timer_;
   std::shared_ptr<FaultProxy::Core> core_;
+  std::uint64_t id_;  // 1, 2, ... in accept order
   std::array<Pipe, 2> pipes_;
   bool connected_ = false;
   bool closed_ = false;
@@ -450,6 +470,15 @@ FaultProxy::Counters FaultProxy::counters(Direction d) const {
 std::uint64_t FaultProxy::frames(Direction d, std::uint8_t function) const {
   return core_->counters[dir_index(d)].by_function[function].load();
 }
+
+std::vector<FaultProxy::FrameRecord> FaultProxy::take_frame_log(Direction d) {
+  std::vector<FrameRecord> out;
+  std::lock_guard lock(core_->log_mutex);
+  out.swap(core_->frame_log[dir_index(d)]);
+  return out;
+}
+
+std::uint64_t FaultProxy::frame_log_dropped(Direction d) const { return core_->frame_log_dropped[dir_index(d)].load(); }
 
 std::uint64_t FaultProxy::accepted() const noexcept { return core_->accepted.load(); }
 std::uint64_t FaultProxy::refused() const noexcept { return core_->refused.load(); }

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <memory>
 #include <thread>
+#include <vector>
 
 namespace hbeam::daemon::test {
 
@@ -26,7 +27,8 @@ enum class Direction : std::size_t {
 /// - Bounded: at most kMaxConnections at once, at most kMaxQueuedBytes waiting per direction (reading
 ///   stops until it drains, so a stalled or delayed peer gets TCP backpressure, not memory growth).
 /// - Frames that were written on (after the faults) are decoded with the hbeam frame codec and
-///   counted by function code, so tests can prove what reached the other side.
+///   counted by function code, so tests can prove what reached the other side; each is also logged
+///   with its times (take_frame_log).
 /// - The destructor closes everything and joins the thread; nothing outlives it.
 class FaultProxy {
  public:
@@ -50,6 +52,16 @@ class FaultProxy {
     std::uint64_t frames_out = 0;         ///< valid frames among the bytes written
     std::uint64_t frame_errors_out = 0;   ///< framing errors among the bytes written (corruption)
   };
+
+  /// One valid frame written on, as the frame log keeps it.
+  struct FrameRecord {
+    std::chrono::steady_clock::time_point read_at;     ///< when the proxy read the chunk that ended it (its sender's time)
+    std::chrono::steady_clock::time_point written_at;  ///< when it was written to the other side
+    std::uint8_t function = 0;                         ///< its function code
+    std::uint64_t connection = 0;                      ///< the proxied connection, 1, 2, ... in accept order
+  };
+  /// Frames the log holds per direction until take_frame_log(); beyond it new ones are dropped (counted).
+  static constexpr std::size_t kMaxFrameLog = std::size_t{1} << 18;
 
   /// Listens on 127.0.0.1:0 and starts its thread; connections go to target.
   explicit FaultProxy(boost::asio::ip::tcp::endpoint target);
@@ -91,6 +103,11 @@ class FaultProxy {
   [[nodiscard]] Counters counters(Direction d) const;
   /// Valid frames with this function code written in direction d.
   [[nodiscard]] std::uint64_t frames(Direction d, std::uint8_t function) const;
+  /// Moves out the frames written in direction d since the last call, oldest first (an independent
+  /// record of what reached the other side, with the time the sender's bytes arrived).
+  [[nodiscard]] std::vector<FrameRecord> take_frame_log(Direction d);
+  /// Frames the log of direction d could not keep (it held kMaxFrameLog).
+  [[nodiscard]] std::uint64_t frame_log_dropped(Direction d) const;
   /// Connections accepted and forwarded.
   [[nodiscard]] std::uint64_t accepted() const noexcept;
   /// Connections closed at accept (refuse(), or kMaxConnections reached, or the target unreachable).
