@@ -24,6 +24,7 @@ hbeam_add_module(daemon
     src/server_guard.cpp
     src/station_link.cpp
     src/status_server.cpp
+    src/stream_server.cpp
     src/telemetry_ticker.cpp
     src/twin_server.cpp
     src/prometheus.cpp

@@ -2,13 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
-#include <algorithm>
 #include <deque>
-#include <set>
 
 #include "hbeam/daemon/control_protocol.hpp"
 #include "hbeam/daemon/line_framer.hpp"
-#include "hbeam/daemon/server_guard.hpp"
+#include "hbeam/daemon/stream_server.hpp"
 
 namespace hbeam::daemon {
 
@@ -19,11 +17,6 @@ using nlohmann::json;
 namespace {
 
 class Session;
-
-bool is_normal_close(const boost::system::error_code& ec) {
-  return ec == asio::error::eof || ec == asio::error::operation_aborted || ec == asio::error::connection_reset ||
-         ec == asio::error::broken_pipe;
-}
 
 json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
 
@@ -36,16 +29,14 @@ std::string command_of(std::string_view line) { return parse_control_request(lin
 
 struct StatusServer::Core : std::enable_shared_from_this<StatusServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, LineHandler h)
-      : acceptor(io, ep), options(o), handler(std::move(h)), reserve(o.reserve_clients) {}
-  void admit(tcp::socket socket);
-  AcceptLoop acceptor;
+      : server(io, ep, {{o.max_clients, o.max_clients_per_peer, o.reserve_clients}}),
+        options(o),
+        handler(std::move(h)) {}
+  void admit(tcp::socket socket, Lane lane);
+  StreamServer<Session> server;
   Options options;
   LineHandler handler;
-  std::set<std::shared_ptr<Session>> sessions;
-  PeerCounts peers;
-  ReservePool reserve;
   Counters counters;
-  bool stopped = false;
 };
 
 namespace {
@@ -63,11 +54,10 @@ class Session : public std::enable_shared_from_this<Session> {
  public:
   Session(tcp::socket socket, const std::shared_ptr<StatusServer::Core>& core, Lane lane)
       : socket_(std::move(socket)),
-        idle_timer_(socket_.get_executor()),
-        line_timer_(socket_.get_executor()),
-        write_timer_(socket_.get_executor()),
+        idle_deadline_(socket_.get_executor()),
+        write_deadline_(socket_.get_executor()),
         core_(core),
-        framer_(core->options.max_line),
+        reader_(socket_.get_executor(), core->options.max_line),
         lane_(lane) {
     boost::system::error_code ec;
     const tcp::endpoint ep = socket_.remote_endpoint(ec);
@@ -77,8 +67,8 @@ class Session : public std::enable_shared_from_this<Session> {
     }
   }
 
-  void start(std::uint64_t reserve_id = 0) {
-    reserve_id_ = reserve_id;
+  void start(std::uint64_t id) {
+    id_ = id;
     arm_idle();
     read();
   }
@@ -86,21 +76,12 @@ class Session : public std::enable_shared_from_this<Session> {
   void close() {
     if (closed_) return;
     closed_ = true;
-    boost::system::error_code ignored;
-    socket_.shutdown(tcp::socket::shutdown_both, ignored);
-    socket_.close(ignored);
-    idle_timer_.cancel();
-    line_timer_.cancel();
-    write_timer_.cancel();
-    auto self = shared_from_this();  // the containers below may hold the last reference
-    if (auto core = core_.lock()) {
-      if (lane_ == Lane::kReserve) {
-        if (!served_) ++core->counters.reserve_refused;
-        core->reserve.remove(reserve_id_);
-      } else if (core->sessions.erase(self) > 0) {
-        core->peers.remove(address_);
-      }
-    }
+    close_socket(socket_);
+    idle_deadline_.cancel();
+    reader_.cancel_deadline();
+    write_deadline_.cancel();
+    auto self = shared_from_this();  // the server may hold the last reference
+    if (auto core = core_.lock()) core->server.forget(lane_, id_, served_);
   }
 
   [[nodiscard]] const asio::ip::address& address() const noexcept { return address_; }
@@ -113,9 +94,9 @@ class Session : public std::enable_shared_from_this<Session> {
   void arm_idle() {
     auto core = core_.lock();
     if (!core) return;
-    idle_timer_.expires_after(reserve() ? core->options.reserve_timeout : core->options.idle_timeout);
-    idle_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-      if (ec || self->closed_) return;
+    const auto after = reserve() ? core->options.reserve_timeout : core->options.idle_timeout;
+    idle_deadline_.arm(after, [self = shared_from_this()] {
+      if (self->closed_) return;
       auto c = self->core_.lock();
       if (!c) return self->close();
       if (self->reserve()) {
@@ -133,25 +114,14 @@ class Session : public std::enable_shared_from_this<Session> {
   void update_line_deadline() {
     auto core = core_.lock();
     if (!core || closed_ || reserve()) return;
-    if (!framer_.mid_line()) {
-      if (line_armed_) line_timer_.cancel();
-      line_armed_ = false;
-      return;
-    }
-    if (line_armed_) return;
-    line_armed_ = true;
-    const std::uint64_t line = lines_;
-    line_timer_.expires_after(core->options.line_timeout);
-    line_timer_.async_wait([self = shared_from_this(), line](const boost::system::error_code& ec) {
-      if (ec || self->closed_ || self->lines_ != line) return;
-      self->line_armed_ = false;
+    reader_.update_deadline(core->options.line_timeout, [self = shared_from_this()] {
+      if (self->closed_) return;
       auto c = self->core_.lock();
       if (!c) return self->close();
       ++c->counters.line_timeouts;
       spdlog::warn("status client {}: line not finished within {} ms: closed", self->peer_,
                    c->options.line_timeout.count());
-      self->finish(error_reply("line not finished within " + std::to_string(c->options.line_timeout.count()) +
-                               " ms of its first byte"));
+      self->finish(error_reply(line_timeout_refusal(c->options.line_timeout)));
     });
   }
 
@@ -176,22 +146,10 @@ class Session : public std::enable_shared_from_this<Session> {
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    while (!closed_ && !done_) {
-      const LineFramer::Result r = framer_.next(data);
-      if (r == LineFramer::Result::kNeedMore) break;
-      ++lines_;
-      if (r == LineFramer::Result::kTooLong) {
-        refuse_line(error_reply("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
-        continue;
-      }
-      if (r == LineFramer::Result::kNulByte) {
-        refuse_line(error_reply("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
-                                "): refused"));
-        continue;
-      }
-      if (framer_.line().empty()) continue;  // not a request: the idle deadline keeps running
-      admit(*core, framer_.line());
-    }
+    // An empty line is not a request: the idle deadline keeps running.
+    reader_.consume(
+        data, [this] { return !closed_ && !done_; }, [this, &core](const std::string& line) { admit(*core, line); },
+        [this](const std::string& error) { refuse_line(error_reply(error)); });
     pump();
     update_line_deadline();
   }
@@ -292,15 +250,14 @@ class Session : public std::enable_shared_from_this<Session> {
       return;
     }
     writing_ = true;
-    write_timer_.expires_after(core->options.write_timeout);
-    write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-      if (ec || self->closed_) return;
+    write_deadline_.arm(core->options.write_timeout, [self = shared_from_this()] {
+      if (self->closed_) return;
       spdlog::warn("status client {} write timed out: closed", self->peer_);
       self->close();
     });
     asio::async_write(socket_, asio::buffer(out_.front()),
                       [self = shared_from_this()](const boost::system::error_code& ec, std::size_t n) {
-                        self->write_timer_.cancel();
+                        self->write_deadline_.cancel();
                         self->writing_ = false;
                         if (self->closed_) return;
                         if (ec) return self->close();
@@ -313,19 +270,16 @@ class Session : public std::enable_shared_from_this<Session> {
   std::string peer_ = "unknown peer";  // "address:port", for the control log
   asio::ip::address address_;
   tcp::socket socket_;
-  asio::steady_timer idle_timer_;
-  asio::steady_timer line_timer_;
-  asio::steady_timer write_timer_;
+  Deadline idle_deadline_;  // normal lane: no request this long; reserve lane: the whole life
+  Deadline write_deadline_;
   std::weak_ptr<StatusServer::Core> core_;
   std::array<char, 4096> rx_{};
-  LineFramer framer_;
+  LineReader reader_;
   Lane lane_;
-  std::uint64_t reserve_id_ = 0;
+  std::uint64_t id_ = 0;  // in core's server, on lane_
   std::deque<std::shared_ptr<Slot>> slots_;  // requests in line order, answered or not
   std::deque<std::string> out_;
   std::size_t queued_bytes_ = 0;
-  std::uint64_t lines_ = 0;  // lines ended so far (tells the line deadline which line it was for)
-  bool line_armed_ = false;
   bool reading_ = false;
   bool in_pump_ = false;
   bool done_ = false;       // no more lines will be read
@@ -337,20 +291,9 @@ class Session : public std::enable_shared_from_this<Session> {
 
 }  // namespace
 
-void StatusServer::Core::admit(tcp::socket socket) {
-  boost::system::error_code ec;
-  const auto ep = socket.remote_endpoint(ec);
-  if (ec) return;  // already gone
-  const ConnectionLimits limits{options.max_clients, options.max_clients_per_peer, options.reserve_clients};
-  const Lane lane = choose_lane(limits, sessions.size(), peers.count(ep.address()), ep.address());
+void StatusServer::Core::admit(tcp::socket socket, Lane lane) {
   auto s = std::make_shared<Session>(std::move(socket), shared_from_this(), lane);
-  if (lane == Lane::kNormal) {
-    sessions.insert(s);
-    peers.add(s->address());
-    return s->start();
-  }
-  const std::uint64_t id = reserve.add([s] { s->close(); });
-  s->start(id);
+  s->start(server.add(lane, s, s->address()));
 }
 
 StatusServer::StatusServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options, LineHandler handler)
@@ -360,31 +303,24 @@ StatusServer::~StatusServer() { stop(); }
 
 void StatusServer::start() {
   std::weak_ptr<Core> weak = core_;
-  core_->acceptor.start([weak](tcp::socket socket) {
-    if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
+  core_->server.start([weak](tcp::socket socket, Lane lane) {
+    if (auto core = weak.lock()) core->admit(std::move(socket), lane);
   });
 }
 
-void StatusServer::stop() {
-  if (core_->stopped) return;
-  core_->stopped = true;
-  core_->acceptor.stop();
-  auto sessions = core_->sessions;
-  for (const auto& s : sessions) s->close();
-  core_->sessions.clear();
-  core_->reserve.close_all();
-}
+void StatusServer::stop() { core_->server.stop(); }
 
-tcp::endpoint StatusServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
-std::size_t StatusServer::clients() const noexcept { return core_->sessions.size(); }
+tcp::endpoint StatusServer::local_endpoint() const { return core_->server.local_endpoint(); }
+std::size_t StatusServer::clients() const noexcept { return core_->server.size(); }
 std::uint64_t StatusServer::requests() const noexcept { return core_->counters.requests; }
 
 StatusServer::Counters StatusServer::counters() const {
   Counters c = core_->counters;
-  c.clients = core_->sessions.size();
-  c.reserve_clients = core_->reserve.size();
-  c.reserve_evicted = core_->reserve.evicted();
-  c.accept_backoffs = core_->acceptor.backoffs();
+  c.clients = core_->server.size();
+  c.reserve_clients = core_->server.reserve_size();
+  c.reserve_evicted = core_->server.reserve_evicted();
+  c.reserve_refused = core_->server.reserve_refused();
+  c.accept_backoffs = core_->server.accept_backoffs();
   return c;
 }
 

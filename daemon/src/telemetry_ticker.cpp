@@ -11,7 +11,8 @@ namespace asio = boost::asio;
 using Clock = std::chrono::steady_clock;
 
 struct TelemetryTicker::State : std::enable_shared_from_this<TelemetryTicker::State> {
-  State(asio::io_context& io, std::chrono::nanoseconds p, Tick t) : timer(io), period(p), tick(std::move(t)) {}
+  State(asio::io_context& io, std::chrono::nanoseconds p, Tick t)
+      : timer(io), period(p), tick(std::move(t)) {}
   void schedule();
   asio::steady_timer timer;
   std::chrono::nanoseconds period;
@@ -44,7 +45,9 @@ TelemetryTicker::TelemetryTicker(asio::io_context& io, std::chrono::nanoseconds 
     throw std::invalid_argument("TelemetryTicker: the period must be positive");
 }
 
-TelemetryTicker::~TelemetryTicker() { stop(); }
+TelemetryTicker::~TelemetryTicker() {
+  stop();
+}
 
 void TelemetryTicker::start() {
   if (state_->started || state_->stopped) return;
@@ -60,6 +63,8 @@ void TelemetryTicker::stop() {
   state_->timer.cancel();
 }
 
-std::chrono::nanoseconds TelemetryTicker::period() const noexcept { return state_->period; }
+std::chrono::nanoseconds TelemetryTicker::period() const noexcept {
+  return state_->period;
+}
 
 }  // namespace hbeam::daemon

@@ -4,8 +4,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <deque>
-#include <set>
 #include <stdexcept>
 #include <string_view>
 #include <vector>
@@ -13,7 +11,7 @@
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/daemon/line_framer.hpp"
 #include "hbeam/daemon/outbound_queue.hpp"
-#include "hbeam/daemon/server_guard.hpp"
+#include "hbeam/daemon/stream_server.hpp"
 
 namespace hbeam::daemon {
 
@@ -36,11 +34,6 @@ Message make_message(const json& j) {
 
 json error_line(const std::string& message) { return {{"type", "error"}, {"error", message}}; }
 
-bool is_normal_close(const boost::system::error_code& ec) {
-  return ec == asio::error::eof || ec == asio::error::operation_aborted || ec == asio::error::connection_reset ||
-         ec == asio::error::broken_pipe;
-}
-
 // Most messages written by one gathered write.
 constexpr std::size_t kMaxBatch = 64;
 
@@ -48,31 +41,27 @@ constexpr std::size_t kMaxBatch = 64;
 
 struct TwinServer::Core : std::enable_shared_from_this<TwinServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, AlertHandler a)
-      : acceptor(io, ep), options(o), alert(std::move(a)), reserve(o.reserve_clients) {}
-  void admit(tcp::socket socket);
-  AcceptLoop acceptor;
+      : server(io, ep, {{o.max_clients, o.max_clients_per_peer, o.reserve_clients}, true, o.send_buffer_bytes}),
+        options(o),
+        alert(std::move(a)) {}
+  void admit(tcp::socket socket, Lane lane);
+  StreamServer<TwinSession> server;  // beyond max_clients, the reserve lane: one alert line each
   Options options;
   AlertHandler alert;
-  std::set<std::shared_ptr<TwinSession>> sessions;
-  PeerCounts peers;
-  ReservePool reserve;  // connections beyond max_clients: one alert line each
   Counters counters;
-  std::uint64_t next_id = 0;
-  bool stopped = false;
 };
 
 namespace {
 
 class TwinSession : public std::enable_shared_from_this<TwinSession> {
  public:
-  TwinSession(tcp::socket socket, const std::shared_ptr<TwinServer::Core>& core, std::uint64_t id, Lane lane)
+  TwinSession(tcp::socket socket, const std::shared_ptr<TwinServer::Core>& core, Lane lane)
       : socket_(std::move(socket)),
-        write_timer_(socket_.get_executor()),
-        line_timer_(socket_.get_executor()),
+        write_deadline_(socket_.get_executor()),
+        reserve_deadline_(socket_.get_executor()),
         core_(core),
-        id_(id),
         lane_(lane),
-        framer_(core->options.max_line),
+        reader_(socket_.get_executor(), core->options.max_line),
         queue_(core->options.max_queued_events) {
     boost::system::error_code ec;
     const auto ep = socket_.remote_endpoint(ec);
@@ -81,14 +70,13 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   }
 
   // A reserve lane connection lives reserve_timeout at most: one alert line, then it closes.
-  void start(std::uint64_t reserve_id = 0) {
-    reserve_id_ = reserve_id;
+  void start(std::uint64_t id) {
+    id_ = id;
     if (lane_ == Lane::kReserve) {
       auto core = core_.lock();
       if (!core) return close();
-      line_timer_.expires_after(core->options.reserve_timeout);
-      line_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-        if (ec || self->closed_) return;
+      reserve_deadline_.arm(core->options.reserve_timeout, [self = shared_from_this()] {
+        if (self->closed_) return;
         if (self->done_) return self->close();
         auto c = self->core_.lock();
         self->finish(error_line("too many twin clients (max " + std::to_string(c ? c->options.max_clients : 0) +
@@ -101,21 +89,13 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   void close() {
     if (closed_) return;
     closed_ = true;
-    boost::system::error_code ignored;
-    socket_.shutdown(tcp::socket::shutdown_both, ignored);
-    socket_.close(ignored);
-    write_timer_.cancel();
-    line_timer_.cancel();
+    close_socket(socket_);
+    write_deadline_.cancel();
+    reserve_deadline_.cancel();
+    reader_.cancel_deadline();
     queue_.clear();
-    auto self = shared_from_this();  // the containers below may hold the last reference
-    if (auto core = core_.lock()) {
-      if (lane_ == Lane::kReserve) {
-        if (!served_) ++core->counters.rejected;
-        core->reserve.remove(reserve_id_);
-      } else if (core->sessions.erase(self) > 0) {
-        core->peers.remove(address_);
-      }
-    }
+    auto self = shared_from_this();  // the server may hold the last reference
+    if (auto core = core_.lock()) core->server.forget(lane_, id_, served_);
   }
 
   [[nodiscard]] const asio::ip::address& address() const noexcept { return address_; }
@@ -177,46 +157,23 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   void consume(std::string_view data) {
     auto core = core_.lock();
     if (!core) return close();
-    while (!closed_ && !done_) {
-      const LineFramer::Result r = framer_.next(data);
-      if (r == LineFramer::Result::kNeedMore) break;
-      ++lines_;
-      if (r == LineFramer::Result::kTooLong) {
-        refuse_line(*core, error_line("line too long (max " + std::to_string(framer_.max_line()) + " bytes)"));
-        continue;
-      }
-      if (r == LineFramer::Result::kNulByte) {
-        refuse_line(*core, error_line("line holds a NUL byte (at byte " + std::to_string(framer_.line().find('\0')) +
-                                      "): refused"));
-        continue;
-      }
-      if (!framer_.line().empty()) handle(*core, framer_.line());
-    }
+    reader_.consume(
+        data, [this] { return !closed_ && !done_; }, [this, &core](const std::string& line) { handle(*core, line); },
+        [this, &core](const std::string& error) { refuse_line(*core, error_line(error)); });
     update_line_deadline(*core);
   }
 
   // The line deadline runs from a line's first byte to its end; trickling bytes cannot extend it.
   void update_line_deadline(TwinServer::Core& core) {
     if (closed_ || lane_ == Lane::kReserve) return;  // the reserve lane has its own, shorter deadline
-    if (!framer_.mid_line()) {
-      if (line_armed_) line_timer_.cancel();
-      line_armed_ = false;
-      return;
-    }
-    if (line_armed_) return;
-    line_armed_ = true;
-    const std::uint64_t line = lines_;
-    line_timer_.expires_after(core.options.line_timeout);
-    line_timer_.async_wait([self = shared_from_this(), line](const boost::system::error_code& ec) {
-      if (ec || self->closed_ || self->lines_ != line) return;
-      self->line_armed_ = false;
+    reader_.update_deadline(core.options.line_timeout, [self = shared_from_this()] {
+      if (self->closed_) return;
       auto c = self->core_.lock();
       if (!c) return self->close();
       ++c->counters.line_timeouts;
       spdlog::warn("twin client {}: line not finished within {} ms: closed", self->peer_,
                    c->options.line_timeout.count());
-      self->finish(error_line("line not finished within " + std::to_string(c->options.line_timeout.count()) +
-                              " ms of its first byte"));
+      self->finish(error_line(line_timeout_refusal(c->options.line_timeout)));
     });
   }
 
@@ -304,15 +261,14 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
     inflight_telemetry_ = telemetry != nullptr;
     if (telemetry) inflight_.push_back(std::move(telemetry));
     for (const auto& m : inflight_) buffers_.emplace_back(m->data(), m->size());
-    write_timer_.expires_after(core->options.write_timeout);
-    write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-      if (ec || self->closed_) return;
+    write_deadline_.arm(core->options.write_timeout, [self = shared_from_this()] {
+      if (self->closed_) return;
       if (auto c = self->core_.lock()) ++c->counters.closed_slow;
       spdlog::warn("twin client {} does not read: closed by the write deadline", self->peer_);
       self->close();
     });
     asio::async_write(socket_, buffers_, [self = shared_from_this()](const boost::system::error_code& ec, std::size_t) {
-      self->write_timer_.cancel();
+      self->write_deadline_.cancel();
       self->writing_ = false;
       if (self->closed_) return;
       if (ec) {
@@ -331,21 +287,18 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
   }
 
   tcp::socket socket_;
-  asio::steady_timer write_timer_;
-  asio::steady_timer line_timer_;  // the line deadline (normal lane) or the whole life (reserve lane)
+  Deadline write_deadline_;
+  Deadline reserve_deadline_;   // reserve lane: the whole life
   std::weak_ptr<TwinServer::Core> core_;
-  std::uint64_t id_;
   Lane lane_;
-  std::uint64_t reserve_id_ = 0;
+  std::uint64_t id_ = 0;  // in core's server, on lane_
   std::string peer_;
   asio::ip::address address_;
-  std::uint64_t lines_ = 0;  // lines ended so far (tells the line deadline which line it was for)
-  bool line_armed_ = false;
   bool done_ = false;        // no more lines are read
   bool served_ = false;      // reserve lane: its alert was served
   bool close_after_write_ = false;
   std::array<char, 4096> rx_{};
-  LineFramer framer_;
+  LineReader reader_;  // the line deadline: normal lane only
   OutboundQueue queue_;  // the slow-client rule
   std::vector<Message> inflight_;
   std::vector<asio::const_buffer> buffers_;
@@ -361,26 +314,12 @@ class TwinSession : public std::enable_shared_from_this<TwinSession> {
 
 }  // namespace
 
-void TwinServer::Core::admit(tcp::socket socket) {
-  boost::system::error_code ec;
-  const auto ep = socket.remote_endpoint(ec);
-  if (ec) return;  // already gone
-  const ConnectionLimits limits{options.max_clients, options.max_clients_per_peer, options.reserve_clients};
-  const Lane lane = choose_lane(limits, sessions.size(), peers.count(ep.address()), ep.address());
-  boost::system::error_code ignored;
-  socket.set_option(tcp::no_delay(true), ignored);
-  if (lane == Lane::kReserve) {
-    // Not a viewer (no telemetry): it may send one alert within reserve_timeout, then it closes.
-    auto s = std::make_shared<TwinSession>(std::move(socket), shared_from_this(), 0, lane);
-    return s->start(reserve.add([s] { s->close(); }));
-  }
-  if (options.send_buffer_bytes > 0)
-    socket.set_option(asio::socket_base::send_buffer_size(options.send_buffer_bytes), ignored);
-  ++counters.accepted;
-  auto s = std::make_shared<TwinSession>(std::move(socket), shared_from_this(), ++next_id, lane);
-  sessions.insert(s);
-  peers.add(s->address());
-  s->start();
+// A reserve lane connection is not a viewer (no telemetry): it may send one alert within
+// reserve_timeout, then it closes.
+void TwinServer::Core::admit(tcp::socket socket, Lane lane) {
+  if (lane == Lane::kNormal) ++counters.accepted;
+  auto s = std::make_shared<TwinSession>(std::move(socket), shared_from_this(), lane);
+  s->start(server.add(lane, s, s->address()));
 }
 
 TwinServer::TwinServer(asio::io_context& io, const tcp::endpoint& endpoint, Options options, AlertHandler alert)
@@ -395,53 +334,44 @@ TwinServer::~TwinServer() { stop(); }
 
 void TwinServer::start() {
   std::weak_ptr<Core> weak = core_;
-  core_->acceptor.start([weak](tcp::socket socket) {
-    if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
+  core_->server.start([weak](tcp::socket socket, Lane lane) {
+    if (auto core = weak.lock()) core->admit(std::move(socket), lane);
   });
 }
 
-void TwinServer::stop() {
-  if (core_->stopped) return;
-  core_->stopped = true;
-  core_->acceptor.stop();
-  auto sessions = core_->sessions;
-  for (const auto& s : sessions) s->close();
-  core_->sessions.clear();
-  core_->reserve.close_all();
-}
+void TwinServer::stop() { core_->server.stop(); }
 
 void TwinServer::publish_event(const json& event) {
-  if (core_->stopped || core_->sessions.empty()) return;
+  if (core_->server.stopped() || core_->server.empty()) return;
   json e = event.is_object() ? event : json{{"value", event}};
   e["type"] = "event";
   const Message m = make_message(e);
-  auto current = core_->sessions;
-  for (const auto& s : current) s->push_event(m);
+  for (const auto& s : core_->server.sessions()) s->push_event(m);  // a copy: a write may close a session
 }
 
 void TwinServer::publish_telemetry(json body) {
-  if (core_->stopped || core_->sessions.empty() || !body.is_object()) return;  // nobody listens: build nothing
+  if (core_->server.stopped() || core_->server.empty() || !body.is_object()) return;  // nobody listens
   body["type"] = "telemetry";
   body["seq"] = ++core_->counters.telemetry_built;
   const Message m = make_message(body);
-  auto current = core_->sessions;  // a write may close a session
-  for (const auto& s : current) s->push_telemetry(m);
+  for (const auto& s : core_->server.sessions()) s->push_telemetry(m);  // a copy: a write may close a session
 }
 
-tcp::endpoint TwinServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
-std::size_t TwinServer::clients() const noexcept { return core_->sessions.size(); }
+tcp::endpoint TwinServer::local_endpoint() const { return core_->server.local_endpoint(); }
+std::size_t TwinServer::clients() const noexcept { return core_->server.size(); }
 
 TwinServer::Counters TwinServer::counters() const {
   Counters c = core_->counters;
-  c.clients = core_->sessions.size();
-  c.accept_backoffs = core_->acceptor.backoffs();
+  c.clients = core_->server.size();
+  c.rejected = core_->server.reserve_refused();
+  c.accept_backoffs = core_->server.accept_backoffs();
   return c;
 }
 
 json TwinServer::metrics() const {
   const Counters c = counters();
   json per_client = json::array();
-  for (const auto& s : core_->sessions) per_client.push_back(s->metrics());
+  for (const auto& s : core_->server.sessions()) per_client.push_back(s->metrics());
   return {{"clients", c.clients},
           {"accepted", c.accepted},
           {"rejected", c.rejected},

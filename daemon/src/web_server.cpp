@@ -7,14 +7,12 @@
 #include <algorithm>
 #include <array>
 #include <cctype>
-#include <deque>
-#include <map>
 #include <set>
 #include <stdexcept>
 
 #include "hbeam/daemon/outbound_queue.hpp"
 #include "hbeam/daemon/prometheus.hpp"
-#include "hbeam/daemon/server_guard.hpp"
+#include "hbeam/daemon/stream_server.hpp"
 #include "hbeam/daemon/telemetry_ticker.hpp"
 
 namespace hbeam::daemon {
@@ -34,9 +32,9 @@ constexpr std::string_view kServerName = "hbeamd";
 constexpr std::string_view kHtmlPolicy =
     "default-src 'self'; connect-src 'self' ws: wss:; img-src 'self' data:; frame-ancestors 'none'";
 
-bool is_normal_close(const boost::system::error_code& ec) {
-  return ec == asio::error::eof || ec == asio::error::operation_aborted || ec == asio::error::connection_reset ||
-         ec == asio::error::broken_pipe || ec == http::error::end_of_stream || ec == websocket::error::closed ||
+// is_normal_close, and Beast's own ways of saying the same (a deadline of ours included).
+bool is_normal_web_close(const boost::system::error_code& ec) {
+  return is_normal_close(ec) || ec == http::error::end_of_stream || ec == websocket::error::closed ||
          ec == beast::error::timeout;
 }
 
@@ -309,30 +307,25 @@ class WsSession;
 
 struct WebServer::Core : std::enable_shared_from_this<WebServer::Core> {
   Core(asio::io_context& io, const tcp::endpoint& ep, Options o, Callbacks c)
-      : acceptor(io, ep), options(std::move(o)), callbacks(std::move(c)), reserve(options.reserve_connections) {}
-  void admit(tcp::socket socket);
+      : server(io, ep,
+               {{o.max_connections, o.max_connections_per_peer, o.reserve_connections}, true, o.send_buffer_bytes}),
+        options(std::move(o)),
+        callbacks(std::move(c)) {}
+  void admit(tcp::socket socket, Lane lane);
   void publish_telemetry(json body);
   void fan_out(const Message& m, bool telemetry);
-  std::uint64_t add_connection(const std::shared_ptr<Connection>& c) {
-    connections[++next_id] = c;
-    return next_id;
-  }
-  void remove_connection(std::uint64_t id) { connections.erase(id); }
 
-  AcceptLoop acceptor;
+  // Connections (HTTP and WebSocket) and their addresses; beyond the limits, the reserve lane: one
+  // request each, only /healthz.
+  StreamServer<Connection> server;
   std::unique_ptr<TelemetryTicker> ticker;  // only with Options::telemetry_period and Callbacks::telemetry
   Options options;
   Callbacks callbacks;
-  PeerCounts peers;     // open connections per address (HTTP and WebSocket)
-  ReservePool reserve;  // connections beyond the limits: one request each, only /healthz
   fs::path root;  // canonical web root, empty when none
   tcp::endpoint bound;  // the bound address and real port: what a Host header must name
-  std::map<std::uint64_t, std::weak_ptr<Connection>> connections;
   std::set<std::shared_ptr<WsSession>> sessions;  // handshaken WebSocket clients
   Counters counters;
-  std::uint64_t next_id = 0;
   std::uint64_t telemetry_seq = 0;
-  bool stopped = false;
 };
 
 namespace {
@@ -348,27 +341,19 @@ std::string peer_of(const tcp::socket& s) {
 
 class WsSession : public Connection, public std::enable_shared_from_this<WsSession> {
  public:
-  WsSession(beast::tcp_stream stream, std::shared_ptr<WebServer::Core> core, std::string peer,
-            asio::ip::address address)
+  WsSession(beast::tcp_stream stream, std::shared_ptr<WebServer::Core> core, std::string peer)
       : ws_(std::move(stream)),
-        write_timer_(ws_.get_executor()),
+        write_deadline_(ws_.get_executor()),
         core_(core),
         peer_(std::move(peer)),
-        address_(std::move(address)),
         queue_(core->options.max_queued_events) {}
 
-  ~WsSession() override {
-    if (auto core = core_.lock()) {
-      core->remove_connection(id_);
-      core->peers.remove(address_);
-    }
-  }
-
-  void run(http::request<http::string_body> req) {
+  // Takes over connection id (its HTTP connection's) and answers the upgrade request.
+  void run(http::request<http::string_body> req, std::uint64_t id) {
     auto core = core_.lock();
     if (!core) return;
-    id_ = core->add_connection(shared_from_this());
-    core->peers.add(address_);
+    id_ = id;
+    core->server.replace(id_, shared_from_this());
     req_ = std::move(req);
     beast::get_lowest_layer(ws_).expires_never();  // the websocket stream's own timeouts take over
     websocket::stream_base::timeout t{};
@@ -386,13 +371,14 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
   void close() override {
     if (closed_) return;
     closed_ = true;
-    boost::system::error_code ignored;
-    auto& sock = beast::get_lowest_layer(ws_).socket();
-    sock.shutdown(tcp::socket::shutdown_both, ignored);
-    sock.close(ignored);
-    write_timer_.cancel();
+    close_socket(beast::get_lowest_layer(ws_).socket());
+    write_deadline_.cancel();
     queue_.clear();
-    if (auto core = core_.lock()) core->sessions.erase(shared_from_this());
+    auto self = shared_from_this();  // the server may hold the last reference
+    if (auto core = core_.lock()) {
+      core->sessions.erase(self);
+      core->server.forget(Lane::kNormal, id_);
+    }
   }
 
   void push(const Message& m, bool telemetry) {
@@ -412,7 +398,7 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
     auto core = core_.lock();
     if (!core || closed_) return;
     if (ec) {
-      if (!is_normal_close(ec)) spdlog::debug("web client {}: WebSocket handshake failed: {}", peer_, ec.message());
+      if (!is_normal_web_close(ec)) spdlog::debug("web client {}: WebSocket handshake failed: {}", peer_, ec.message());
       return close();
     }
     req_ = {};
@@ -425,7 +411,7 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
     ws_.async_read(rx_, [self = shared_from_this()](const boost::system::error_code& ec, std::size_t) {
       if (self->closed_) return;
       if (ec) {
-        if (!is_normal_close(ec)) spdlog::debug("web client {}: {}", self->peer_, ec.message());
+        if (!is_normal_web_close(ec)) spdlog::debug("web client {}: {}", self->peer_, ec.message());
         return self->close();
       }
       self->rx_.consume(self->rx_.size());
@@ -445,21 +431,20 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
     if (!current_) current_ = queue_.take_telemetry();
     if (!current_) return;
     writing_ = true;
-    write_timer_.expires_after(core->options.write_timeout);
-    write_timer_.async_wait([self = shared_from_this()](const boost::system::error_code& ec) {
-      if (ec || self->closed_) return;
+    write_deadline_.arm(core->options.write_timeout, [self = shared_from_this()] {
+      if (self->closed_) return;
       if (auto c = self->core_.lock()) ++c->counters.closed_slow;
       spdlog::warn("web client {} does not read: closed by the write deadline", self->peer_);
       self->close();
     });
     ws_.async_write(asio::buffer(*current_), [self = shared_from_this()](const boost::system::error_code& ec,
                                                                          std::size_t) {
-      self->write_timer_.cancel();
+      self->write_deadline_.cancel();
       self->writing_ = false;
       self->current_.reset();
       if (self->closed_) return;
       if (ec) {
-        if (!is_normal_close(ec)) spdlog::debug("web client {} write error: {}", self->peer_, ec.message());
+        if (!is_normal_web_close(ec)) spdlog::debug("web client {} write error: {}", self->peer_, ec.message());
         return self->close();
       }
       if (auto c = self->core_.lock()) ++c->counters.sent;
@@ -468,11 +453,10 @@ class WsSession : public Connection, public std::enable_shared_from_this<WsSessi
   }
 
   websocket::stream<beast::tcp_stream> ws_;
-  asio::steady_timer write_timer_;
+  Deadline write_deadline_;
   std::weak_ptr<WebServer::Core> core_;
   std::string peer_;
-  asio::ip::address address_;
-  std::uint64_t id_ = 0;
+  std::uint64_t id_ = 0;  // the HTTP connection's, taken over
   http::request<http::string_body> req_;
   beast::flat_buffer rx_;
   OutboundQueue queue_;         // the slow-client rule
@@ -493,41 +477,21 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
     if (!ec) address_ = ep.address();
   }
 
-  ~HttpSession() override {
-    if (auto core = core_.lock()) {
-      if (lane_ == Lane::kReserve) {
-        if (!served_) ++core->counters.connections_refused;
-        core->reserve.remove(reserve_id_);
-      } else {
-        core->remove_connection(id_);
-        core->peers.remove(address_);
-      }
-    }
-  }
-
   // Reserve lane: not counted as a connection; one request within reserve_timeout, only /healthz.
-  void start() {
-    auto core = core_.lock();
-    if (!core) return;
-    if (lane_ == Lane::kReserve) {
-      std::weak_ptr<HttpSession> weak = shared_from_this();
-      reserve_id_ = core->reserve.add([weak] {
-        if (auto s = weak.lock()) s->close();
-      });
-    } else {
-      id_ = core->add_connection(shared_from_this());
-      core->peers.add(address_);
-    }
+  void start(std::uint64_t id) {
+    id_ = id;
     read();
   }
 
   void close() override {
     if (closed_) return;
     closed_ = true;
-    boost::system::error_code ignored;
-    stream_.socket().shutdown(tcp::socket::shutdown_both, ignored);
-    stream_.socket().close(ignored);
+    close_socket(stream_.socket());
+    auto self = shared_from_this();  // the server may hold the last reference
+    if (auto core = core_.lock()) core->server.forget(lane_, id_, served_);
   }
+
+  [[nodiscard]] const asio::ip::address& address() const noexcept { return address_; }
 
  private:
   void read() {
@@ -549,7 +513,7 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
     auto core = core_.lock();
     if (!core) return close();
     if (ec) {
-      if (is_normal_close(ec)) return close();
+      if (is_normal_web_close(ec)) return close();
       // Not HTTP, or over a limit: say so once, then close.
       if (ec == http::error::header_limit) return reply_error(http::status::request_header_fields_too_large,
                                                               "request header too large", false, nullptr);
@@ -614,10 +578,10 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
         return reply_error(http::status::service_unavailable,
                            "too many web clients (max " + std::to_string(core.options.max_clients) + ")", false, &req);
       }
-      // The connection becomes a WebSocket session; this HTTP session ends here.
-      auto ws = std::make_shared<WsSession>(std::move(stream_), core.shared_from_this(), peer_, address_);
+      // The connection becomes a WebSocket session, under the same id; this HTTP session ends here.
+      auto ws = std::make_shared<WsSession>(std::move(stream_), core.shared_from_this(), peer_);
       closed_ = true;
-      ws->run(std::move(req));
+      ws->run(std::move(req), id_);
       return;
     }
     if (req.method() != http::verb::get) {
@@ -723,7 +687,7 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
                                                                               std::size_t) {
       if (self->closed_) return;
       if (ec) {
-        if (!is_normal_close(ec)) spdlog::debug("web client {} write error: {}", self->peer_, ec.message());
+        if (!is_normal_web_close(ec)) spdlog::debug("web client {} write error: {}", self->peer_, ec.message());
         return self->close();
       }
       if (!keep) return self->linger_close();
@@ -754,13 +718,12 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
   std::string peer_;
   beast::tcp_stream stream_;
   std::weak_ptr<WebServer::Core> core_;
-  std::uint64_t id_ = 0;
+  std::uint64_t id_ = 0;  // in core's server, on lane_
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
   std::array<char, 4096> drain_{};
   Lane lane_;
   asio::ip::address address_;
-  std::uint64_t reserve_id_ = 0;
   bool served_ = false;  // reserve lane: /healthz answered
   bool closed_ = false;
 };
@@ -769,18 +732,9 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
 
 // ---------------------------------------------------------------------------------------------------
 
-void WebServer::Core::admit(tcp::socket socket) {
-  boost::system::error_code ec;
-  const auto ep = socket.remote_endpoint(ec);
-  if (ec) return;  // already gone
-  const ConnectionLimits limits{options.max_connections, options.max_connections_per_peer,
-                                options.reserve_connections};
-  const Lane lane = choose_lane(limits, connections.size(), peers.count(ep.address()), ep.address());
-  boost::system::error_code ignored;
-  socket.set_option(tcp::no_delay(true), ignored);
-  if (options.send_buffer_bytes > 0)
-    socket.set_option(asio::socket_base::send_buffer_size(options.send_buffer_bytes), ignored);
-  std::make_shared<HttpSession>(std::move(socket), shared_from_this(), lane)->start();
+void WebServer::Core::admit(tcp::socket socket, Lane lane) {
+  auto s = std::make_shared<HttpSession>(std::move(socket), shared_from_this(), lane);
+  s->start(server.add(lane, s, s->address()));
 }
 
 void WebServer::Core::fan_out(const Message& m, bool telemetry) {
@@ -790,7 +744,7 @@ void WebServer::Core::fan_out(const Message& m, bool telemetry) {
 }
 
 void WebServer::Core::publish_telemetry(json body) {
-  if (stopped || sessions.empty() || !body.is_object()) return;  // nobody listens: build nothing
+  if (server.stopped() || sessions.empty() || !body.is_object()) return;  // nobody listens: build nothing
   body["type"] = "telemetry";
   body["seq"] = ++telemetry_seq;
   fan_out(make_message(body.dump(-1, ' ', false, json::error_handler_t::replace)), true);
@@ -812,7 +766,7 @@ WebServer::WebServer(asio::io_context& io, const tcp::endpoint& endpoint, Option
   }
   core_ = std::make_shared<Core>(io, endpoint, std::move(options), std::move(callbacks));
   core_->root = std::move(root);
-  core_->bound = core_->acceptor.local_endpoint();
+  core_->bound = core_->server.local_endpoint();
   if (core_->options.telemetry_period > std::chrono::nanoseconds::zero() && core_->callbacks.telemetry) {
     std::weak_ptr<Core> weak = core_;
     core_->ticker = std::make_unique<TelemetryTicker>(io, core_->options.telemetry_period, [weak] {
@@ -827,34 +781,28 @@ WebServer::~WebServer() { stop(); }
 
 void WebServer::start() {
   std::weak_ptr<Core> weak = core_;
-  core_->acceptor.start([weak](tcp::socket socket) {
-    if (auto core = weak.lock(); core && !core->stopped) core->admit(std::move(socket));
+  core_->server.start([weak](tcp::socket socket, Lane lane) {
+    if (auto core = weak.lock()) core->admit(std::move(socket), lane);
   });
   if (core_->ticker) core_->ticker->start();
 }
 
 void WebServer::stop() {
-  if (core_->stopped) return;
-  core_->stopped = true;
-  core_->acceptor.stop();
+  if (core_->server.stopped()) return;
   if (core_->ticker) core_->ticker->stop();
-  core_->reserve.close_all();
-  std::vector<std::shared_ptr<Connection>> open;
-  for (const auto& [id, weak] : core_->connections)
-    if (auto c = weak.lock()) open.push_back(std::move(c));
-  for (const auto& c : open) c->close();
+  core_->server.stop();
   core_->sessions.clear();
 }
 
 void WebServer::publish(std::string_view line) {
   while (!line.empty() && (line.back() == '\n' || line.back() == '\r' || line.back() == ' ')) line.remove_suffix(1);
-  if (core_->stopped || line.empty() || core_->sessions.empty()) return;
+  if (core_->server.stopped() || line.empty() || core_->sessions.empty()) return;
   const bool telemetry = top_level_type(line) == std::optional<std::string_view>("telemetry");
   core_->fan_out(make_message(std::string(line)), telemetry);
 }
 
 void WebServer::publish_event(const json& event) {
-  if (core_->stopped || core_->sessions.empty()) return;
+  if (core_->server.stopped() || core_->sessions.empty()) return;
   json e = event.is_object() ? event : json{{"value", event}};
   e["type"] = "event";
   core_->fan_out(make_message(e.dump(-1, ' ', false, json::error_handler_t::replace)), false);
@@ -862,14 +810,15 @@ void WebServer::publish_event(const json& event) {
 
 void WebServer::publish_telemetry(json body) { core_->publish_telemetry(std::move(body)); }
 
-tcp::endpoint WebServer::local_endpoint() const { return core_->acceptor.local_endpoint(); }
+tcp::endpoint WebServer::local_endpoint() const { return core_->server.local_endpoint(); }
 std::size_t WebServer::clients() const noexcept { return core_->sessions.size(); }
 
 WebServer::Counters WebServer::counters() const {
   Counters c = core_->counters;
   c.clients = core_->sessions.size();
-  c.connections = core_->connections.size();
-  c.accept_backoffs = core_->acceptor.backoffs();
+  c.connections = core_->server.size();
+  c.connections_refused = core_->server.reserve_refused();
+  c.accept_backoffs = core_->server.accept_backoffs();
   return c;
 }
 

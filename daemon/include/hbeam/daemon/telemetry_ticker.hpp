@@ -3,11 +3,11 @@
 /// daemon runs one and publishes each tick's sample of the robots to the twin and the web streams; a
 /// WebServer used alone may run its own.
 
-#include "hbeam/station/detail/asio.hpp"  // first: see there
-
 #include <chrono>
 #include <functional>
 #include <memory>
+
+#include "hbeam/station/detail/asio.hpp"  // first: see there
 
 namespace hbeam::daemon {
 
