@@ -61,6 +61,7 @@ jq -s --arg steps_per_seq "$steps" --arg elapsed "$elapsed" --arg runs "$runs" -
   violations: (map(.violations) | add // 0),
   max_stop_ack_ms: (map(.max_stop_ack_ms) | max // 0),
   max_makespan_gap: (map(.max_makespan_gap) | max // 0),
+  makespan_over_known_bug: (map(.makespan_over // 0) | add // 0),
   seeds: ((map(.seed) | min | tostring) + "-" + (map(.seed) | max | tostring))
 }' "$lines" | tee "$out/totals.json"
 echo "safety_soak: per-sequence lines in $lines"
