@@ -24,6 +24,8 @@ if(HBEAM_BUILD_BENCHMARKS)
   target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
   # fanout: an in-process hbeamd with twin clients (a benchmark may use the daemon library).
   target_sources(hbeam-bench PRIVATE bench_fanout.cpp)
+  # history: the same in-process hbeamd on a long record, with clients paging through its history.
+  target_sources(hbeam-bench PRIVATE bench_history.cpp)
   target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
 endif()
 

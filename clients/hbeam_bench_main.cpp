@@ -1,6 +1,7 @@
 // hbeam-bench: the project's latency benchmarks, one sub-command each, printing JSON with --json.
 //   hbeam-bench decision [--model FILE] [--decisions N] [--json]   one decision of all five agents
 //   hbeam-bench rtt [...]                                          station round trip vs libmodbus
+//   hbeam-bench history [...]                                      control step while clients page the record
 
 #include <sched.h>
 
@@ -22,6 +23,7 @@
 int run_rtt_bench(int argc, char** argv);  // clients/bench_rtt.cpp
 int bench_fanout_main(int argc, char** argv);  // clients/bench_fanout.cpp
 int bench_tick_main(int argc, char** argv);  // clients/bench_tick.cpp
+int bench_history_main(int argc, char** argv);  // clients/bench_history.cpp
 
 namespace {
 
@@ -29,7 +31,8 @@ constexpr const char* kUsage =
     "usage: hbeam-bench decision [--model FILE] [--decisions N] [--json]\n"
     "       hbeam-bench rtt [--requests N] [--json]\n"
     "       hbeam-bench fanout [--clients N] [--seconds S] [--json]\n"
-    "       hbeam-bench tick [--steps N] [--json]\n";
+    "       hbeam-bench tick [--steps N] [--json]\n"
+    "       hbeam-bench history [--jobs N] [--clients K] [--steps S] [--time-scale X] [--json]\n";
 
 // Pins the process to one core, so that a decision is measured on one core as the daemon runs it.
 bool pin_to_one_core() {
@@ -133,6 +136,7 @@ int main(int argc, char** argv) {
   if (command == "rtt") return run_rtt_bench(argc - 1, argv + 1);
   if (command == "fanout") return bench_fanout_main(argc - 1, argv + 1);
   if (command == "tick") return bench_tick_main(argc - 1, argv + 1);
+  if (command == "history") return bench_history_main(argc - 1, argv + 1);
   std::cerr << "hbeam-bench: unknown benchmark '" << command << "'\n" << kUsage;
   return 2;
 }
