@@ -567,9 +567,9 @@ int bench_history_main(int argc, char** argv) {
     std::printf("control step (%s, period %.0f us) on a record of %zu jobs (filled in %.1f s), %zu steps a phase:\n",
                 controller.c_str(), period_s * 1e6, jobs, fill_s, steps);
     const std::string with = "history x" + std::to_string(clients);
-    std::printf("  %-20s %14s  %14s\n", "", "no history", with.c_str());
+    std::printf("  %-24s %14s  %14s\n", "", "no history", with.c_str());
     auto row = [&](const char* name, const char* key) {
-      std::printf("  %-20s %14llu  %14llu\n", name, static_cast<unsigned long long>(u64(q, key)),
+      std::printf("  %-24s %14llu  %14llu\n", name, static_cast<unsigned long long>(u64(q, key)),
                   static_cast<unsigned long long>(u64(h, key)));
     };
     row("step p50 us", "p50_us");
@@ -582,14 +582,14 @@ int bench_history_main(int argc, char** argv) {
     row("faults latched", "faults");
     row("pages served", "pages");
     auto real = [&](const char* name, const char* key) {
-      std::printf("  %-20s %14.3f  %14.3f\n", name, q[key].get<double>(), h[key].get<double>());
+      std::printf("  %-24s %14.3f  %14.3f\n", name, q[key].get<double>(), h[key].get<double>());
     };
     real("step rate / expected", "step_rate_ratio");
     real("process CPU, cores", "process_cpu_cores");
     real("load average 1 min", "load_1m");
     for (const char* k : {"loop", "daemon_other", "clients", "bench_control"}) {
       const std::string name = std::string("CPU cores, ") + k;
-      std::printf("  %-20s %14.3f  %14.3f\n", name.c_str(), q["cpu_cores"][k].get<double>(),
+      std::printf("  %-24s %14.3f  %14.3f\n", name.c_str(), q["cpu_cores"][k].get<double>(),
                   h["cpu_cores"][k].get<double>());
     }
     std::printf("history: %llu pages, %llu full passes (%llu short), largest reply %llu bytes (cap %zu), %llu errors\n",
