@@ -197,8 +197,14 @@ void Cell::on_reads_done() {
       const p::StationState state = bank_.live()[i].state;
       if (state == p::StationState::kSafe) {
         all_operational = false;
-        // Its watchdog tripped (or it was just brought up): the outputs were held, ask again.
-        if (bank_.enable(i) && mode_ == Mode::kRunning) ++watchdog_recoveries_;
+        // Its watchdog tripped (or it was just brought up): the outputs were held, ask again. The
+        // job asked for this motion and the plan re-bases on where the station stopped; said aloud.
+        if (bank_.enable(i) && mode_ == Mode::kRunning) {
+          ++watchdog_recoveries_;
+          spdlog::warn("{}: found SAFE during the job (its watchdog tripped: the master was late); enabled again",
+                       bank_.name(i));
+          emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
+        }
       } else if (state != p::StationState::kOperational) {
         all_operational = false;
       }
@@ -260,7 +266,9 @@ void Cell::advance_job() {
   sim::Controller& controller = controllers_.active();
   if (j.resync) {
     j.cycle->resync(views);
-    controller.reset(params, j.job, j.cycle->state());
+    // Not a reset: a planner whose plan still holds keeps it, so a re-base costs no search on this
+    // thread (a search that outlasted the stations' watchdogs would stop them again, and again).
+    controller.resync(params, j.job, j.cycle->state());
     j.resync = false;
     stepped_last_tick_ = false;
   }

@@ -297,6 +297,11 @@ Plan Planner::search(const CellParams& params, const Job& job, const CellState& 
 
 void Planner::reset(const CellParams& params, const Job& job, const CellState& state) {
   executor_.set_plan(search(params, job, state));
+  has_plan_ = true;
+}
+
+void Planner::resync(const CellParams& params, const Job& job, const CellState& state) {
+  if (!has_plan_ || executor_.diverged(job, state)) reset(params, job, state);
 }
 
 void Planner::decide(const CellParams& params, const Job& job, const CellState& state,

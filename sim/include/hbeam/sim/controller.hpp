@@ -18,6 +18,10 @@ class Controller {
   [[nodiscard]] virtual std::string name() const = 0;
   /// Called once before a job's first step (and after a restart from a saved state).
   virtual void reset(const CellParams& params, const Job& job, const CellState& state) = 0;
+  /// Called when the job goes on from a state the controller did not lead to (the live cell's stations
+  /// stopped a while and the plan was re-based on them): by default a reset; a controller whose plan
+  /// still holds may keep it and spare the work.
+  virtual void resync(const CellParams& params, const Job& job, const CellState& state) { reset(params, job, state); }
   /// The actions for the next step. Must not throw: on trouble it returns safe actions (zeros).
   virtual void decide(const CellParams& params, const Job& job, const CellState& state,
                       Actions& actions) noexcept = 0;

@@ -54,6 +54,9 @@ class Planner final : public Controller {
   [[nodiscard]] std::string name() const override { return "planner"; }
   /// Plans the job from state.
   void reset(const CellParams& params, const Job& job, const CellState& state) override;
+  /// Keeps the plan while it still holds for state (no plate done or started off it): the search runs
+  /// again only when it diverged, as in decide().
+  void resync(const CellParams& params, const Job& job, const CellState& state) override;
   /// Follows the plan; replans (bounded search) when the state has left it.
   void decide(const CellParams& params, const Job& job, const CellState& state,
               Actions& actions) noexcept override;
@@ -67,6 +70,7 @@ class Planner final : public Controller {
  private:
   PlannerOptions options_;
   PlanExecutor executor_;
+  bool has_plan_ = false;  // reset() has planned a job
 };
 
 }  // namespace hbeam::sim
