@@ -1,6 +1,8 @@
 #include "hbeam/daemon/emulated_stations.hpp"
 
+#include <chrono>
 #include <future>
+#include <thread>
 #include <utility>
 
 #include "hbeam/station/station_server.hpp"
@@ -78,8 +80,20 @@ void EmulatedStations::stop(std::size_t i) { servers_.at(i)->stop(); }
 
 void EmulatedStations::restart(std::size_t i) {
   servers_.at(i)->stop();
+  // The old listener closes on the stations' thread, a little later: the port is bound again once
+  // it is free (within 2 s), and the old server is kept until then, so station i is never missing.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+  std::unique_ptr<station::StationServer> fresh;
+  while (!fresh) {
+    try {
+      fresh = make_emulated_station(io_, config_, i, ports_[i]);
+    } catch (const boost::system::system_error& e) {
+      if (e.code() != asio::error::address_in_use || std::chrono::steady_clock::now() >= deadline) throw;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
   stopped_.push_back(std::move(servers_[i]));
-  servers_[i] = make_emulated_station(io_, config_, i, ports_[i]);
+  servers_[i] = std::move(fresh);
   servers_[i]->start();
 }
 

@@ -38,7 +38,7 @@ constexpr auto kTotalBudget = 55s;
 using Process = test::HbeamdProcess;
 
 std::vector<std::string> args_for(const TempDir& dir) {
-  return {"--emulate", "--time-scale", std::to_string(test::test_time_scale(50.0)), "--status-port", "0", "--twin-port", "0", "--web-port", "0",
+  return {"--emulate", "--time-scale", std::to_string(test::test_time_scale(25.0)), "--status-port", "0", "--twin-port", "0", "--web-port", "0",
           "--db", dir.file("record.db"), "--token-file", dir.file("token")};
 }
 

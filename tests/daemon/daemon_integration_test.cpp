@@ -29,7 +29,7 @@ using namespace std::chrono_literals;
 DaemonConfig test_config(const TempDir& dir) {
   DaemonConfig c;
   c.emulate = true;
-  c.time_scale = test::test_time_scale(50.0);
+  c.time_scale = test::test_time_scale(25.0);
   c.status_port = 0;
   c.twin_port = 0;
   c.web_port = 0;

@@ -1,6 +1,7 @@
 #pragma once
 // hbeamd as a child process for the daemon tests (HBEAMD_PATH is the built binary).
 
+#include <linux/close_range.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -27,6 +28,9 @@ class HbeamdProcess {
     if (pid_ == 0) {
       std::FILE* f = std::freopen(log.c_str(), "w", stdout);
       if (f == nullptr || ::dup2(::fileno(stdout), 2) < 0) ::_exit(126);
+      // Nothing of the test's is inherited: Asio opens sockets without O_CLOEXEC, and a listener or
+      // connection held open by hbeamd would keep a stopped station's port bound or a cut link half open.
+      if (::close_range(3, ~0U, 0) != 0) ::_exit(125);
       std::vector<char*> argv;
       std::string exe = HBEAMD_PATH;
       argv.push_back(exe.data());

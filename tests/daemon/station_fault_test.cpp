@@ -26,7 +26,7 @@ using test::TempDir;
 using test::wait_status;
 using namespace std::chrono_literals;
 
-constexpr double kTimeScale = test::test_time_scale(50.0);
+constexpr double kTimeScale = test::test_time_scale(25.0);
 
 /// Five stations on their own io_context and thread, like separate machines; one can be killed and
 /// started again on the same port.

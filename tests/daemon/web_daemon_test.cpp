@@ -24,7 +24,7 @@ using test::LineClient;
 using test::TempDir;
 using namespace test::web;
 
-constexpr double kTimeScale = test::test_time_scale(50.0);
+constexpr double kTimeScale = test::test_time_scale(25.0);
 
 DaemonConfig web_config(const TempDir& dir) {
   DaemonConfig c;
