@@ -573,6 +573,7 @@ CommandReply Cell::pause() {
   if (mode_ != Mode::kRunning || !job_) return CommandReply::failure("no running job");
   mode_ = Mode::kPaused;
   bank_.stop_all(true);
+  checkpoint_stop();
   // Persisted before it is acknowledged: a restart comes up paused too.
   if (auto ec = record_.set_job_paused(job_->id, true, "pause"))
     spdlog::error("job {}: cannot record the pause: {}", job_->id, ec.message());
@@ -647,6 +648,7 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
   ++faults_by_kind_[code];
   std::int64_t id = 0;
   const std::int64_t job = job_ ? job_->id : 0;
+  checkpoint_stop();
   // The fault row and the job's stop in one transaction, before anything is acknowledged.
   if (auto ec = record_.record_stop(job, code, message, id)) spdlog::error("cannot record the fault: {}", ec.message());
   fault_ = {{"id", id}, {"code", code}, {"message", message}};
@@ -675,6 +677,13 @@ void Cell::on_link_down(std::size_t i, std::error_code ec) {
   if (job_ && mode_ != Mode::kIdle) latch_fault("link_lost", name + ": " + ec.message());
 }
 
+void Cell::checkpoint_stop() {
+  // The step the job stopped at: the record counts active steps to it and downtime from it.
+  if (!job_) return;
+  if (auto ec = record_.record_job_progress(job_->id, job_->step))
+    spdlog::warn("job {}: cannot checkpoint its progress at the stop: {}", job_->id, ec.message());
+}
+
 void Cell::emit(json event) {
   event["t"] = unix_now();
   if (events_) events_(event);
@@ -683,6 +692,7 @@ void Cell::emit(json event) {
 void Cell::shutdown(std::function<void()> done) {
   // A job stopped by the shutdown waits for a resume after the restart (the record pauses it).
   if (job_ && mode_ == Mode::kRunning) {
+    checkpoint_stop();
     if (auto ec = record_.set_job_paused(job_->id, true, "shutdown"))
       spdlog::error("job {}: cannot record the shutdown stop: {}", job_->id, ec.message());
   }

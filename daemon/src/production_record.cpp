@@ -527,8 +527,12 @@ std::error_code ProductionRecord::set_job_paused(std::int64_t job, bool paused, 
   if (paused) {
     if (auto ec = pause_job(job, reason, now)) return fail(ec);
   } else if (f->paused) {
-    Statement s(db_, "UPDATE jobs SET downtime_s=?, paused=0, paused_at=NULL, stop_reason=NULL WHERE id=?");
-    s.bind(1, f->downtime_s + std::max(0.0, now - f->paused_at) * time_scale_).bind(2, job);
+    // The stop's downtime is counted here, once: the job goes on from now, so a later restart counts
+    // its downtime from here at the earliest (not from progress made before this stop).
+    Statement s(db_,
+                "UPDATE jobs SET downtime_s=?, paused=0, paused_at=NULL, stop_reason=NULL, "
+                "last_progress_at=MAX(COALESCE(last_progress_at, 0), ?) WHERE id=?");
+    s.bind(1, f->downtime_s + std::max(0.0, now - f->paused_at) * time_scale_).bind(2, now).bind(3, job);
     if (auto ec = done_or_error(s)) return fail(ec);
   }
   return exec("COMMIT");

@@ -253,10 +253,10 @@ struct Totals {
   int makespan_over = 0;             ///< finished jobs whose makespan exceeds the measured cell time
 };
 
-/// HBEAM_SAFETY_STRICT=1: a makespan above the measured cell time (a known record bug) fails too.
+/// A makespan above the measured cell time is a violation (HBEAM_SAFETY_STRICT=0 only counts it).
 bool strict_makespan() {
   const char* v = std::getenv("HBEAM_SAFETY_STRICT");
-  return v != nullptr && std::string(v) == "1";
+  return v == nullptr || std::string(v) != "0";
 }
 
 /// One sequence's world.
@@ -673,8 +673,8 @@ class Rig {
       if (makespan > hi + 2.0) {
         const std::string what = "job " + row[0] + ": makespan " + row[2] + " steps exceeds the cell time measured, " +
                                  std::to_string(hi) + " (record's elapsed_steps " + row[3] + ")";
-        // A known daemon bug (ProductionRecordRegression above): reported and counted; a violation
-        // only with HBEAM_SAFETY_STRICT=1, so that the other invariants keep guarding CI meanwhile.
+        // Downtime counted twice once was this (ProductionRecordRegression below, fixed): counted,
+        // and a violation unless HBEAM_SAFETY_STRICT=0.
         ++totals_.makespan_over;
         std::printf("SAFETY_KNOWN_BUG %s\n", what.c_str());
         if (strict_makespan()) (void)violation(what);
@@ -809,9 +809,9 @@ TEST(SafetyRandom, RandomOperatorAndFaultSequencesKeepTheCellSafe) {
 // checkpoint or plate done, gets the first stop counted twice: note_restart counts downtime from the
 // last sign of progress, which lies before the first stop. makespan_steps (active + downtime) then
 // exceeds elapsed_steps, the wall clock. Random seed 1 (25 ops: alert, reset, resume, link_lost,
-// SIGTERM) recorded 645 steps against 557 measured and elapsed. DISABLED until note_restart counts
-// from the later of its last progress and the last resume.
-TEST(ProductionRecordRegression, DISABLED_StopResumeStopThenRestartCountsTheFirstStopOnce) {
+// SIGTERM) recorded 645 steps against 557 measured and elapsed. Fixed: a resume moves the last sign
+// of progress to the resume.
+TEST(ProductionRecordRegression, StopResumeStopThenRestartCountsTheFirstStopOnce) {
   TempDir dir;
   const std::string path = dir.file("record.db");
   constexpr double kScale = 100.0;  // 1 ms of wall time is one 0.1 s step
@@ -847,8 +847,8 @@ TEST(ProductionRecordRegression, DISABLED_StopResumeStopThenRestartCountsTheFirs
 // EmulatedStations::restart(i) stops station i, whose listener closes later on the stations' thread
 // (StationServer::stop dispatches there), and binds the same port at once: bind fails with "address in
 // use", restart throws, and station i is left null, so the destructor dereferences it (SIGSEGV).
-// DISABLED until restart waits for the old listener to close; the random test probes the port first.
-TEST(EmulatedStationsRegression, DISABLED_RestartRebindsThePortOfTheStationItStops) {
+// Fixed: restart binds again once the old listener has closed (the random test still probes first).
+TEST(EmulatedStationsRegression, RestartRebindsThePortOfTheStationItStops) {
   DaemonConfig cfg;
   cfg.time_scale = kTimeScale;
   // Leaked on purpose: after a failed restart its destructor would crash the whole test binary.

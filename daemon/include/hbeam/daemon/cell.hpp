@@ -156,6 +156,7 @@ class Cell {
   void dispatch(const std::array<StationIntent, sim::kAgentCount>& intents);
   void start_program(std::size_t agent, protocol::ProgramKind kind, std::uint32_t plate_id);
   void latch_fault(const std::string& code, const std::string& message);
+  void checkpoint_stop();
   void on_link_up(std::size_t i, const protocol::StateReply& st, bool restarted);
   void on_link_down(std::size_t i, std::error_code ec);
   void emit(nlohmann::json event);
