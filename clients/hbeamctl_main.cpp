@@ -17,6 +17,7 @@
 #include <optional>
 #include <sstream>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -258,6 +259,15 @@ std::optional<json> read_job_plates(const std::string& path, std::size_t index, 
   return (*job)["plates"];
 }
 
+/// j[key] when j is an object holding key, else null: a reply missing a field prints "-" instead of
+/// reaching nlohmann's unchecked const operator[] (an assertion, or undefined behaviour).
+const json& field(const json& j, std::string_view key) {
+  static const json kNull;
+  if (!j.is_object()) return kNull;
+  const auto it = j.find(key);
+  return it == j.end() ? kNull : *it;
+}
+
 std::string num(const json& v, int decimals = 0) {
   if (!v.is_number()) return "-";
   char buf[64];
@@ -273,8 +283,8 @@ std::string str(const json& v) {
 
 std::string latency_line(const json& l) {
   if (!l.is_object() || l.value("count", 0) == 0) return "no samples yet";
-  return "p50 " + num(l["p50_us"]) + " us, p99 " + num(l["p99_us"]) + " us, max " + num(l["max_us"]) + " us (" +
-         num(l["count"]) + " steps)";
+  return "p50 " + num(field(l, "p50_us")) + " us, p99 " + num(field(l, "p99_us")) + " us, max " + num(field(l, "max_us")) + " us (" +
+         num(field(l, "count")) + " steps)";
 }
 
 void print_last_job(const json& lj) {
@@ -282,8 +292,8 @@ void print_last_job(const json& lj) {
   const double makespan = lj.value("makespan_steps", 0.0);
   const double lb = lj.value("lb_steps", 0.0);
   const double predicted = lj.value("predicted_steps", 0.0);
-  std::printf("job %s %s: %s plates, controller %s\n", str(lj["id"]).c_str(), str(lj["status"]).c_str(),
-              str(lj["plates"]).c_str(), str(lj["controller"]).c_str());
+  std::printf("job %s %s: %s plates, controller %s\n", str(field(lj, "id")).c_str(), str(field(lj, "status")).c_str(),
+              str(field(lj, "plates")).c_str(), str(field(lj, "controller")).c_str());
   std::printf("  makespan   %6.0f steps (%.1f s of cell time)\n", makespan, lj.value("makespan_s", 0.0));
   if (lb > 0) std::printf("  LB         %6.0f steps, makespan/LB %.3f\n", lb, makespan / lb);
   if (predicted > 0)
@@ -292,42 +302,42 @@ void print_last_job(const json& lj) {
 }
 
 void print_status(const json& s) {
-  std::printf("cell: %s   controller: %s   time scale: %s\n", str(s["state"]).c_str(), str(s["controller"]).c_str(),
-              num(s["time_scale"], 1).c_str());
-  if (s.contains("controller_fallback")) std::printf("  (fallback: %s)\n", str(s["controller_fallback"]).c_str());
-  if (s["fault"].is_object())
+  std::printf("cell: %s   controller: %s   time scale: %s\n", str(field(s, "state")).c_str(), str(field(s, "controller")).c_str(),
+              num(field(s, "time_scale"), 1).c_str());
+  if (s.contains("controller_fallback")) std::printf("  (fallback: %s)\n", str(field(s, "controller_fallback")).c_str());
+  if (field(s, "fault").is_object())
     std::printf("FAULT %s: %s  (clear with: hbeamctl reset, then hbeamctl job resume)\n",
-                str(s["fault"]["code"]).c_str(), str(s["fault"]["message"]).c_str());
-  const json& j = s["job"];
+                str(field(field(s, "fault"), "code")).c_str(), str(field(field(s, "fault"), "message")).c_str());
+  const json& j = field(s, "job");
   if (j.is_object()) {
     std::printf("job %s: %s/%s plates done, %s in progress, %s pending; step %s (LB %s, predicted %s)\n",
-                str(j["id"]).c_str(), str(j["plates_done"]).c_str(), str(j["plates_total"]).c_str(),
-                str(j["plates_in_progress"]).c_str(), str(j["plates_pending"]).c_str(), str(j["step"]).c_str(),
-                str(j["lb_steps"]).c_str(), str(j["predicted_steps"]).c_str());
-    std::printf("  ETA %s s (predicted makespan %s steps), gripper %s\n", num(j["eta_s"], 1).c_str(),
-                str(j["eta_makespan_steps"]).c_str(), str(j["gripper_phase"]).c_str());
+                str(field(j, "id")).c_str(), str(field(j, "plates_done")).c_str(), str(field(j, "plates_total")).c_str(),
+                str(field(j, "plates_in_progress")).c_str(), str(field(j, "plates_pending")).c_str(), str(field(j, "step")).c_str(),
+                str(field(j, "lb_steps")).c_str(), str(field(j, "predicted_steps")).c_str());
+    std::printf("  ETA %s s (predicted makespan %s steps), gripper %s\n", num(field(j, "eta_s"), 1).c_str(),
+                str(field(j, "eta_makespan_steps")).c_str(), str(field(j, "gripper_phase")).c_str());
   } else {
     std::printf("job: none\n");
   }
   std::printf("\n%-5s %-5s %-12s %8s %8s %-8s %s\n", "robot", "link", "state", "y (m)", "target", "program",
               "joints j1..j6 (rad)");
-  for (const auto& r : s["robots"]) {
+  for (const auto& r : field(s, "robots")) {
     std::string joints;
-    for (const auto& q : r["joints"]) {
+    for (const auto& q : field(r, "joints")) {
       if (!joints.empty()) joints += ' ';
       joints += num(q, 3);
     }
-    std::printf("%-5s %-5s %-12s %8s %8s %-8s %s\n", str(r["name"]).c_str(), str(r["link"]).c_str(),
-                str(r["state"]).c_str(), num(r["y"], 3).c_str(), num(r["target_y"], 3).c_str(),
-                str(r["program"]).c_str(), joints.c_str());
+    std::printf("%-5s %-5s %-12s %8s %8s %-8s %s\n", str(field(r, "name")).c_str(), str(field(r, "link")).c_str(),
+                str(field(r, "state")).c_str(), num(field(r, "y"), 3).c_str(), num(field(r, "target_y"), 3).c_str(),
+                str(field(r, "program")).c_str(), joints.c_str());
   }
-  const json& lat = s["latency"];
-  std::printf("\nlatency: read five  %s\n", latency_line(lat["read_five"]).c_str());
-  std::printf("         decide     %s\n", latency_line(lat["decide"]).c_str());
-  if (lat.contains("step")) std::printf("         whole step %s\n", latency_line(lat["step"]).c_str());
-  if (s["last_job"].is_object()) {
+  const json& lat = field(s, "latency");
+  std::printf("\nlatency: read five  %s\n", latency_line(field(lat, "read_five")).c_str());
+  std::printf("         decide     %s\n", latency_line(field(lat, "decide")).c_str());
+  if (lat.contains("step")) std::printf("         whole step %s\n", latency_line(field(lat, "step")).c_str());
+  if (field(s, "last_job").is_object()) {
     std::printf("\nlast ");
-    print_last_job(s["last_job"]);
+    print_last_job(field(s, "last_job"));
   }
 }
 
@@ -344,17 +354,17 @@ std::string time_text(const json& t) {
 void print_history(const json& r) {
   std::printf("%5s %-8s %7s %9s %6s %9s %7s %-10s %-19s\n", "job", "status", "plates", "makespan", "LB", "predicted",
               "/LB", "controller", "started");
-  for (const auto& j : r["jobs"]) {
+  for (const auto& j : field(r, "jobs")) {
     const double lb = j.value("lb_steps", 0.0);
     const double ms = j.value("makespan_steps", 0.0);
     const std::string ratio = lb > 0 && ms > 0 ? num(ms / lb, 3) : "-";
-    const std::string plates = str(j["plates_done"]) + "/" + str(j["plates_total"]);
-    std::printf("%5s %-8s %7s %9s %6s %9s %7s %-10s %-19s\n", str(j["id"]).c_str(), str(j["status"]).c_str(),
-                plates.c_str(), ms > 0 ? num(ms).c_str() : "-", num(j["lb_steps"]).c_str(),
-                num(j["predicted_steps"]).c_str(), ratio.c_str(), str(j["controller"]).c_str(),
-                time_text(j["created_at"]).c_str());
+    const std::string plates = str(field(j, "plates_done")) + "/" + str(field(j, "plates_total"));
+    std::printf("%5s %-8s %7s %9s %6s %9s %7s %-10s %-19s\n", str(field(j, "id")).c_str(), str(field(j, "status")).c_str(),
+                plates.c_str(), ms > 0 ? num(ms).c_str() : "-", num(field(j, "lb_steps")).c_str(),
+                num(field(j, "predicted_steps")).c_str(), ratio.c_str(), str(field(j, "controller")).c_str(),
+                time_text(field(j, "created_at")).c_str());
   }
-  if (r["jobs"].empty()) std::printf("(no jobs in the record)\n");
+  if (field(r, "jobs").empty()) std::printf("(no jobs in the record)\n");
 }
 
 void print_metrics(const json& m) {
@@ -363,10 +373,10 @@ void print_metrics(const json& m) {
     std::printf("%-20s %s\n", k.c_str(), str(v).c_str());
   }
   std::printf("\n%-5s %-5s %8s %8s\n", "link", "up", "connects", "failures");
-  for (const auto& l : m["links"])
-    std::printf("%-5s %-5s %8s %8s\n", str(l["name"]).c_str(), l.value("up", false) ? "yes" : "no",
-                str(l["connects"]).c_str(), str(l["failures"]).c_str());
-  for (const auto& [k, v] : m["latency"].items()) std::printf("latency %-10s %s\n", k.c_str(), latency_line(v).c_str());
+  for (const auto& l : field(m, "links"))
+    std::printf("%-5s %-5s %8s %8s\n", str(field(l, "name")).c_str(), l.value("up", false) ? "yes" : "no",
+                str(field(l, "connects")).c_str(), str(field(l, "failures")).c_str());
+  for (const auto& [k, v] : field(m, "latency").items()) std::printf("latency %-10s %s\n", k.c_str(), latency_line(v).c_str());
 }
 
 /// Pages through history (the daemon sends at most 100 jobs a line) until o.limit jobs or the end;
@@ -380,14 +390,14 @@ std::optional<json> fetch_history(Connection& c, const Options& o) {
     json req = {{"cmd", "history"}, {"limit", std::min(kPage, left)}};
     if (!cursor.is_null()) req["cursor"] = cursor;
     auto r = c.request(req);
-    if (!r || !(*r)["ok"].get<bool>()) return r;
-    const json& result = (*r)["result"];
-    if (!result.is_object() || !result.contains("jobs") || !result["jobs"].is_array())
+    if (!r || !field((*r), "ok").get<bool>()) return r;
+    const json& result = field((*r), "result");
+    if (!result.is_object() || !result.contains("jobs") || !field(result, "jobs").is_array())
       return json{{"ok", false}, {"error", "history reply without a jobs array"}};
-    for (const auto& j : result["jobs"]) jobs.push_back(j);
-    const bool more = result.contains("next_cursor") && result["next_cursor"].is_number_integer();
-    if (!more || result["jobs"].empty() || (o.limit > 0 && static_cast<std::int64_t>(jobs.size()) >= o.limit)) break;
-    cursor = result["next_cursor"];
+    for (const auto& j : field(result, "jobs")) jobs.push_back(j);
+    const bool more = result.contains("next_cursor") && field(result, "next_cursor").is_number_integer();
+    if (!more || field(result, "jobs").empty() || (o.limit > 0 && static_cast<std::int64_t>(jobs.size()) >= o.limit)) break;
+    cursor = field(result, "next_cursor");
   }
   return json{{"ok", true}, {"result", {{"jobs", std::move(jobs)}}}};
 }
@@ -403,31 +413,31 @@ int wait_for_job(Connection& c, const Options& o, std::int64_t job_id) {
       std::fprintf(stderr, "hbeamctl: while waiting: %s\n", c.error().c_str());
       return kExitNoDaemon;
     }
-    const json& s = (*r)["result"];
-    const json& j = s["job"];
-    const std::string state = str(s["state"]);
-    if (j.is_object() && j["id"] == job_id) {
+    const json& s = field((*r), "result");
+    const json& j = field(s, "job");
+    const std::string state = str(field(s, "state"));
+    if (j.is_object() && field(j, "id") == job_id) {
       const int done = j.value("plates_done", 0);
       if (!o.json && (tty || done != last_done || state != last_state)) {
         std::printf("%sjob %lld: %s  %d/%s plates done, step %s, ETA %s s%s", tty ? "\r" : "",
-                    static_cast<long long>(job_id), state.c_str(), done, str(j["plates_total"]).c_str(),
-                    str(j["step"]).c_str(), num(j["eta_s"], 1).c_str(), tty ? "   " : "\n");
+                    static_cast<long long>(job_id), state.c_str(), done, str(field(j, "plates_total")).c_str(),
+                    str(field(j, "step")).c_str(), num(field(j, "eta_s"), 1).c_str(), tty ? "   " : "\n");
         std::fflush(stdout);
       }
       last_done = done;
       if (state == "fault" && state != last_state) {
         if (tty) std::printf("\n");
         std::fprintf(stderr, "hbeamctl: job %lld stopped by a fault: %s: %s (still waiting; reset and resume)\n",
-                     static_cast<long long>(job_id), str(s["fault"]["code"]).c_str(),
-                     str(s["fault"]["message"]).c_str());
+                     static_cast<long long>(job_id), str(field(field(s, "fault"), "code")).c_str(),
+                     str(field(field(s, "fault"), "message")).c_str());
       }
       last_state = state;
       std::this_thread::sleep_for(std::chrono::milliseconds(tty ? 200 : 500));
       continue;
     }
     if (tty && !o.json) std::printf("\n");
-    const json& lj = s["last_job"];
-    if (!lj.is_object() || lj["id"] != job_id) {
+    const json& lj = field(s, "last_job");
+    if (!lj.is_object() || field(lj, "id") != job_id) {
       std::fprintf(stderr, "hbeamctl: job %lld is no longer active and is not the last job\n",
                    static_cast<long long>(job_id));
       return kExitErrorReply;
@@ -437,7 +447,7 @@ int wait_for_job(Connection& c, const Options& o, std::int64_t job_id) {
     } else {
       print_last_job(lj);
     }
-    return lj["status"] == "done" ? 0 : kExitErrorReply;
+    return field(lj, "status") == "done" ? 0 : kExitErrorReply;
   }
 }
 
@@ -461,7 +471,7 @@ int send_estop(const Options& o, const json& req, std::chrono::milliseconds time
       continue;
     }
     if (o.json) std::cout << reply->dump() << "\n";
-    if (!(*reply)["ok"].get<bool>()) {
+    if (!field((*reply), "ok").get<bool>()) {
       std::fprintf(stderr, "hbeamctl: estop: %s\n", str(reply->value("error", json("unknown error"))).c_str());
       return kExitErrorReply;
     }
@@ -538,7 +548,7 @@ int run(const Options& o) {
   // for them (within --timeout) rather than failing; any other refusal is final.
   const auto ready_by = std::chrono::steady_clock::now() + timeout;
   const auto not_ready = [&](const json& r) {
-    if (r["ok"].get<bool>() || !r.value("error", json("")).is_string()) return false;
+    if (field(r, "ok").get<bool>() || !r.value("error", json("")).is_string()) return false;
     const std::string error = r.value("error", std::string());
     for (const char* prefix : {"cannot start: ", "cannot resume: ", "cannot reset: "})
       if (error.rfind(prefix, 0) == 0) return true;
@@ -552,14 +562,14 @@ int run(const Options& o) {
     std::fprintf(stderr, "hbeamctl: %s\n", c.error().c_str());
     return kExitNoDaemon;
   }
-  const bool ok = (*reply)["ok"].get<bool>();
+  const bool ok = field((*reply), "ok").get<bool>();
   if (!ok) {
     if (o.json) std::cout << reply->dump() << "\n";
     std::fprintf(stderr, "hbeamctl: %s: %s\n", req["cmd"].get<std::string>().c_str(),
                  str(reply->value("error", json("unknown error"))).c_str());
     return kExitErrorReply;
   }
-  const json& result = (*reply)["result"];
+  const json& result = field((*reply), "result");
   if (o.json && !o.wait) {
     std::cout << reply->dump() << "\n";
     return 0;
@@ -573,18 +583,18 @@ int run(const Options& o) {
   } else if (req["cmd"] == "job.start") {
     if (!o.json)
       std::printf("job %s started: %s plates, LB %s steps, predicted %s steps, controller %s\n",
-                  str(result["job"]).c_str(), str(result["plates"]).c_str(), str(result["lb_steps"]).c_str(),
-                  str(result["predicted_steps"]).c_str(), str(result["controller"]).c_str());
+                  str(field(result, "job")).c_str(), str(field(result, "plates")).c_str(), str(field(result, "lb_steps")).c_str(),
+                  str(field(result, "predicted_steps")).c_str(), str(field(result, "controller")).c_str());
     if (o.wait) {
-      if (!result["job"].is_number_integer()) {
+      if (!field(result, "job").is_number_integer()) {
         std::fprintf(stderr, "hbeamctl: job.start reply has no job id\n");
         return kExitErrorReply;
       }
-      return wait_for_job(c, o, result["job"].get<std::int64_t>());
+      return wait_for_job(c, o, field(result, "job").get<std::int64_t>());
     }
   } else {
     std::printf("%s: ok%s\n", req["cmd"].get<std::string>().c_str(),
-                result.is_object() && result.contains("state") ? (" (cell " + str(result["state"]) + ")").c_str()
+                result.is_object() && result.contains("state") ? (" (cell " + str(field(result, "state")) + ")").c_str()
                                                                : "");
   }
   return 0;
