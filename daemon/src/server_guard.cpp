@@ -1,5 +1,7 @@
 #include "hbeam/daemon/server_guard.hpp"
 
+#include <system_error>
+
 #include <spdlog/spdlog.h>
 
 #include <cerrno>
@@ -37,7 +39,11 @@ void AcceptLoop::State::accept() {
     }
     if (!is_resource_exhaustion(ec)) return self->accept();  // that connection is gone; the next may work
     // Out of descriptors: the pending connection stays in the backlog; try again after a pause.
-    if (self->backoffs++ % 100 == 0) spdlog::warn("accept: {}; backing off {} ms", ec.message(), self->backoff.count());
+    // The errno's text from the standard library: out of descriptors, Boost's category lookup is the
+    // one thing UBSan flagged here (an invalid vptr), and the value is all that is needed.
+    if (self->backoffs++ % 100 == 0)
+      spdlog::warn("accept: {}; backing off {} ms", std::generic_category().message(ec.value()),
+                   self->backoff.count());
     self->timer.expires_after(self->backoff);
     self->timer.async_wait([self](const boost::system::error_code& tec) {
       if (tec || self->stopped) return;

@@ -193,7 +193,8 @@ class Scenario {
 
   /// Drives the job to its end, recovering from every fault latched on the way (at most max_faults).
   void finish(Clock::duration deadline, int max_faults = 4) {
-    const auto end = Clock::now() + deadline;
+    // The job runs at the test's time scale, which a sanitizer build slows down: so does the deadline.
+    const auto end = Clock::now() + std::chrono::duration_cast<Clock::duration>(deadline * test::kSanitizerSlowdown);
     while (Clock::now() < end) {
       const json s = status();
       ASSERT_TRUE(s.is_object()) << "status stopped answering";
@@ -424,8 +425,9 @@ TEST(FaultScenarios, RepliesDelayedBeyondTheirDeadline) {
   Scenario sc(static_cast<int>(kW1));
   ASSERT_TRUE(sc.run_default_job_a_few_steps());
   const json m0 = sc.metrics();
-  // Within the deadline: the loop slows down (overruns), nothing fails.
-  sc.proxy().delay(Direction::kToClient, 20ms);
+  // Within the deadline: the loop slows down (overruns), nothing fails. Longer than a control period
+  // (5 ms, or 25 ms at a sanitizer build's time scale).
+  sc.proxy().delay(Direction::kToClient, std::chrono::milliseconds(static_cast<int>(20 * test::kSanitizerSlowdown)));
   std::this_thread::sleep_for(200ms);
   sc.proxy().delay(Direction::kToClient, 0ms);
   const json m1 = sc.metrics();
