@@ -55,7 +55,10 @@ sanitize:
 	scripts/ci_sanitizers.sh all $(FUZZ_SECONDS)
 
 # hbeamd with its emulated stations, one 8-plate job run by hbeamctl, its result, a clean SIGTERM.
-demo: build
+# Builds only the three programs the demo runs (and their libraries); `make test` builds the rest.
+DEMO_TARGETS := hbeamd hbeamctl hbeam-eval
+demo: deps configure
+	cmake --build $(BUILD) -j $(JOBS) --target $(DEMO_TARGETS)
 	scripts/demo.sh $(BUILD)
 
 bench: build
