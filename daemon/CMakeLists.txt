@@ -12,6 +12,7 @@ hbeam_add_module(daemon
     src/latency_ring.cpp
     src/safety_guard.cpp
     src/station_bank.cpp
+    src/step_phase.cpp
     src/control_protocol.cpp
     src/daemon.cpp
     src/daemon_config.cpp

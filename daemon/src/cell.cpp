@@ -73,6 +73,7 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
       guard_(config.cell, station_names(config)),
       controllers_(io.get_executor(), config, [this](const LookaheadResult& r) { on_lookahead(r); }),
       timer_(io),
+      phase_(config.step_period()),
       read_ring_(kLatencyRing),
       decide_ring_(kLatencyRing),
       step_ring_(kLatencyRing) {
@@ -149,6 +150,11 @@ void Cell::schedule_tick() {
     late_periods_ += static_cast<std::uint64_t>((now - next_tick_) / period);
     next_tick_ = now;
   }
+  // While no plan step hangs on this tick's timing (no job stepping), a read is sent where it
+  // teaches most about the stations' step instants; then every tick keeps just after them.
+  const bool plan_stepping = mode_ == Mode::kRunning && job_ && job_->cycle;
+  const auto probe = plan_stepping ? std::nullopt : phase_.probe(now);
+  next_tick_ = probe ? *probe : phase_.align(next_tick_, now);
   timer_.expires_at(next_tick_);
   timer_.async_wait([this](const boost::system::error_code& ec) {
     if (ec || stopping_) return;
@@ -185,6 +191,10 @@ void Cell::on_reads_done() {
   last_read_us_ = read_us;
   histograms_.read_five.observe(static_cast<double>(read_us) * 1e-6);
   read_ring_.add(read_us);
+  const auto dt_us = std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::llround(config_.cell.dt * 1e6)));
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i)
+    if (bank_.read_ok()[i])
+      phase_.observe(i, bank_.read_started(), bank_.read_answered(i), bank_.live()[i].station_time_us / dt_us);
 
   // Safety first: a station fault or a measured separation under d_safe stops everything.
   if (mode_ != Mode::kFault) {
@@ -671,6 +681,7 @@ void Cell::on_link_up(std::size_t i, const p::StateReply& st, bool restarted) {
 
 void Cell::on_link_down(std::size_t i, std::error_code ec) {
   const std::string& name = config_.stations[i].name;
+  phase_.forget(i);
   emit({{"event", "link.down"}, {"station", name}, {"error", ec.message()}});
   if (stopping_) return;
   // A lost link during a job may leave a robot moving: the whole cell stops.
@@ -797,6 +808,9 @@ json Cell::metrics() const {
           {"fallbacks", controllers_.fallbacks()},
           {"catch_up_steps", catch_up_steps_},
           {"resyncs", resyncs_},
+          {"step_phase", {{"known", phase_.known()},
+                          {"read_after_step_us", phase_.read_after_step_us()},
+                          {"spread_us", phase_.spread_us()}}},
           {"links", bank_.links_json()},
           {"latency", latency_json()}};
 }

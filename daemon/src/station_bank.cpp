@@ -65,6 +65,7 @@ StationBank::ReadStart StationBank::read_all() {
     links_[i]->call(p::ReadStateRequest{}, [this, i](std::error_code ec, p::StateReply st) {
       if (!ec) {
         live_[i] = st;
+        read_answered_[i] = Clock::now();
         seen_[i] = true;
         read_ok_[i] = true;
       }

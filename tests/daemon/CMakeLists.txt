@@ -18,6 +18,7 @@ hbeam_add_test(test_daemon
     access_test.cpp safety_random_test.cpp
     production_cycle_test.cpp
     safety_guard_test.cpp
+    step_phase_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)
 target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>"

@@ -25,6 +25,7 @@
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/prometheus.hpp"
 #include "hbeam/daemon/safety_guard.hpp"
+#include "hbeam/daemon/step_phase.hpp"
 #include "hbeam/sim/cell_rules.hpp"
 
 namespace hbeam::daemon {
@@ -174,6 +175,7 @@ class Cell {
   ControllerSelector controllers_;
   boost::asio::steady_timer timer_;
   std::chrono::steady_clock::time_point next_tick_{};
+  StepPhase phase_;  // where the stations' steps fall: each tick reads just after them
 
   Mode mode_ = Mode::kIdle;
   Mode mode_before_fault_ = Mode::kIdle;

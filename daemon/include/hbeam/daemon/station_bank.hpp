@@ -56,6 +56,10 @@ class StationBank {
   [[nodiscard]] ReadStart read_all();
   /// When the last read_all() sent its first read.
   [[nodiscard]] std::chrono::steady_clock::time_point read_started() const noexcept { return read_started_; }
+  /// When station i answered the last read_all() (meaningful where read_ok()).
+  [[nodiscard]] std::chrono::steady_clock::time_point read_answered(std::size_t i) const noexcept {
+    return read_answered_[i];
+  }
   /// True when every station was read in the last step (every link up and answering).
   [[nodiscard]] bool all_read() const noexcept;
 
@@ -98,6 +102,7 @@ class StationBank {
   std::array<bool, sim::kAgentCount> seen_{};
   std::array<bool, sim::kAgentCount> op_requested_{};
   std::chrono::steady_clock::time_point read_started_{};
+  std::array<std::chrono::steady_clock::time_point, sim::kAgentCount> read_answered_{};
   bool reads_in_flight_ = false;
   int pending_reads_ = 0;
   UpHandler on_up_;
