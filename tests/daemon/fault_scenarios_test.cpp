@@ -68,8 +68,9 @@ bool job_running(const json& s) { return s["state"] == "running" && s["job"].is_
 class Scenario {
  public:
   /// victim < 0: no proxy.
-  explicit Scenario(int victim, const std::function<void(DaemonConfig&)>& tweak = {})
-      : cfg_(make_config(dir_)), stations_(cfg_), victim_(victim) {
+  explicit Scenario(int victim, const std::function<void(DaemonConfig&)>& tweak = {},
+                    double time_scale = kTimeScale)
+      : cfg_(make_config(dir_, time_scale)), stations_(cfg_), victim_(victim) {
     if (tweak) tweak(cfg_);
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
       cfg_.stations[i].host = "127.0.0.1";
@@ -281,9 +282,9 @@ class Scenario {
   [[nodiscard]] int faults_survived() const { return faults_survived_; }
 
  private:
-  static DaemonConfig make_config(const TempDir& dir) {
+  static DaemonConfig make_config(const TempDir& dir, double time_scale) {
     DaemonConfig c;
-    c.time_scale = kTimeScale;
+    c.time_scale = time_scale;
     c.status_port = 0;
     c.twin_port = 0;
     c.web_port = 0;
@@ -535,12 +536,15 @@ TEST(FaultScenarios, FiftyStatusClientsAndTwoHundredTwinClientsDuringAJob) {
   constexpr std::size_t kStatusClients = 50;
   constexpr std::size_t kTwinReaders = 195;
   constexpr std::size_t kTwinSilent = 5;
+  // At half the other scenarios' time scale (15 ms watchdogs at 20 were tripped by 250 clients'
+  // threads on a loaded 2-core machine, and the job ran out of time): the point is the clients.
+  constexpr double kScale = test::test_time_scale(10.0);
   Scenario sc(-1, [](DaemonConfig& c) {
     c.twin_max_clients = 256;
     c.max_clients = 64;
-    c.telemetry_hz = 5.0;                 // 100 telemetry lines per wall second at kTimeScale
+    c.telemetry_hz = 100.0 / kScale;     // 100 telemetry lines per wall second
     c.client_write_timeout = 60000ms;     // the silent twin clients stay connected (and drop)
-  });
+  }, kScale);
   ASSERT_TRUE(sc.ready());
 
   // 200 twin clients on one io thread: readers drain their socket, the silent ones never read.
