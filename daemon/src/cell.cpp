@@ -310,7 +310,10 @@ void Cell::advance_job() {
     if (auto ec = record_.record_job_progress(j.id, j.step))
       spdlog::warn("job {}: cannot checkpoint its progress: {}", j.id, ec.message());
   }
-  if (j.step / kLookaheadEverySteps != before / kLookaheadEverySteps) request_lookahead(false);
+  if (j.lookahead_due || j.step / kLookaheadEverySteps != before / kLookaheadEverySteps) {
+    j.lookahead_due = false;
+    request_lookahead(false);
+  }
   if (j.step >= params.max_steps) {
     spdlog::error("job {}: not done in {} steps", j.id, params.max_steps);
     finish_job(false);
@@ -324,7 +327,7 @@ void Cell::on_event(const CycleEvent& event) {
   // expected by a given step (else a prediction made before this event would call the cell late).
   if (event.kind != CycleEvent::Kind::kJobDone) {
     j.next_event_predicted = -1;
-    request_lookahead(false);
+    j.lookahead_due = true;
   }
   switch (event.kind) {
     case CycleEvent::Kind::kPlateStart: {

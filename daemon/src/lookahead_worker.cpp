@@ -1,5 +1,8 @@
 #include "hbeam/daemon/lookahead_worker.hpp"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <boost/asio/post.hpp>
 
 #include "hbeam/sim/cell_rules.hpp"
@@ -69,6 +72,9 @@ std::uint64_t LookaheadWorker::completed() const noexcept {
 }
 
 void LookaheadWorker::run() {
+  // A rollout is background work: at nice 19 it seldom preempts the control loop on its core and
+  // still runs under load. Not being allowed to is no error: it runs as before.
+  (void)setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 19);
   for (;;) {
     LookaheadRequest request;
     {

@@ -138,6 +138,7 @@ class Cell {
     int last_event_step = 0;                // job step of the last confirmed plate event
     int lost_steps = 0;                     // consecutive steps a station matched no plan state
     bool resync = false;                    // re-base the plan on the stations at the next step
+    bool lookahead_due = false;             // a plate event: a fresh lookahead once the step is sent
     std::chrono::steady_clock::time_point planning_since{};
     std::chrono::steady_clock::time_point checkpointed_at{};
     std::uint64_t generation = 0;
