@@ -323,6 +323,8 @@ void Cell::advance_job() {
 void Cell::on_event(const CycleEvent& event) {
   ActiveJob& j = *job_;
   j.last_event_step = j.step;
+  j.held_at_event = held_steps_;
+  j.waits_at_event = plan_waits_;
   // The lookahead's next event may be this one: until a fresh prediction is in, no event is
   // expected by a given step (else a prediction made before this event would call the cell late).
   if (event.kind != CycleEvent::Kind::kJobDone) {
@@ -402,6 +404,12 @@ void Cell::supervise(const CycleStep& r) {
                           (late ? " (the lookahead expected one by plan step " +
                                       std::to_string(j.next_event_predicted) + ")"
                                 : "");
+  // What the plan did meanwhile, for whoever reads the log: held for a trailing station, or waiting.
+  const sim::CellState& plan = j.cycle->state();
+  spdlog::warn("job {}: stalled at plan step {} (gripper {}, coop plate {}, welder {}): {} held and {} waiting "
+               "steps since the last plate event",
+               j.id, plan.step, to_string_phase(plan.gripper_phase), plan.coop_plate, plan.coop_welder,
+               held_steps_ - j.held_at_event, plan_waits_ - j.waits_at_event);
   if (controllers_.can_fall_back()) {
     fall_back(why);
     j.last_event_step = j.step;
@@ -522,7 +530,11 @@ void Cell::on_lookahead(const LookaheadResult& r) {
   }
   ActiveJob& j = *job_;
   j.eta_makespan_steps = r.first.makespan_steps;
-  j.next_event_predicted = r.first.next_event_step;
+  // The earliest plate event expected since the last one stands: a later lookahead from a plan that
+  // stood still expects it later again, and would hide the stall from supervise().
+  if (r.first.next_event_step >= 0 &&
+      (j.next_event_predicted < 0 || r.first.next_event_step < j.next_event_predicted))
+    j.next_event_predicted = r.first.next_event_step;
   if (!r.first.success && controllers_.can_fall_back()) {
     fall_back(std::string(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout") +
               " at plan step " + std::to_string(j.cycle->plan_step()));

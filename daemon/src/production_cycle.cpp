@@ -85,6 +85,9 @@ void ProductionCycle::plan_intents(const std::array<StationView, sim::kAgentCoun
     const auto [kind, steps] = expected_program(params_, s, a);
     if (kind != p::ProgramKind::kNone && steps >= 1) {
       if (excused_[a]) continue;  // its own program, still running or done
+      // Away from the phase's place (a resync kept the plan's place for a station that stopped on
+      // its way there): sent there; the program waits for the arrival (the motion queue).
+      if (live[a].program == p::ProgramKind::kNone && live[a].target_y != s.y[a]) intent.move_to = s.y[a];
       // A program is sent once per timed phase (also when a catch-up step passed its first step); a
       // refused one is sent again (forget_sent).
       const int phase_start = s.step - steps;

@@ -178,6 +178,35 @@ TEST(DaemonIntegration, BadRequestsAreRefusedAndTheConnectionStaysUsable) {
   EXPECT_EQ(query(cfg.db, "SELECT code FROM faults WHERE cleared_at IS NOT NULL").size(), 1U);
 }
 
+TEST(DaemonIntegration, AModelThatWouldNotFinishIsHandedToThePlannerWithTheReasonShown) {
+  // The PPO-only model parks G by the plates (it finishes 1 job in 1000 in the simulator): the
+  // start lookahead predicts its timeout, so the planner takes the job from its first step; status
+  // names the fallback while the job runs, the record keeps it as an event, and the job is done.
+  TempDir dir;
+  DaemonConfig cfg = test_config(dir);
+  cfg.model = std::string(HBEAM_MODELS_DIR) + "/rmappo_ppo.hbm";
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", 6}, {"seed", 7}, {"token", d->token()}}, 20s);
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
+  auto s = wait_status(
+      c, [](const json& x) { return x.contains("controller_fallback") || idle_with_done_job(x); }, 30s);
+  ASSERT_TRUE(s);
+  ASSERT_TRUE(s->contains("controller_fallback")) << "no fallback shown: " << s->dump();
+  EXPECT_EQ((*s)["controller"], "planner");
+  EXPECT_NE((*s)["controller_fallback"].get<std::string>().find("lookahead predicts a timeout"), std::string::npos)
+      << (*s)["controller_fallback"];
+  s = wait_status(c, idle_with_done_job, 90s);
+  ASSERT_TRUE(s && idle_with_done_job(*s)) << (s ? s->dump() : "");
+  EXPECT_EQ((*s)["last_job"]["status"], "done");
+  EXPECT_EQ((*s)["controller"], "rmappo") << "the next job starts with the configured model again";
+  EXPECT_EQ(d.stop(), 0);
+  const auto ev = query(cfg.db, "SELECT detail FROM events WHERE kind='controller.fallback'");
+  ASSERT_EQ(ev.size(), 1U);
+  EXPECT_NE(ev[0][0].find("lookahead predicts a timeout"), std::string::npos) << ev[0][0];
+}
+
 TEST(DaemonIntegration, RestartResumesFromTheRecordWithoutRedoingAPlate) {
   TempDir dir;
   const DaemonConfig cfg = test_config(dir);

@@ -218,5 +218,31 @@ TEST(ProductionCycle, PlatesAtTheTrackEndsFinishLiveAsInTheSimulator) {
   }
 }
 
+TEST(ProductionCycle, AStationReBasedAwayFromItsProgramsPlaceIsSentThere) {
+  // A watchdog trip stopped G 0.2 m short of the stack while the plan already had it gripping: the
+  // resync keeps the plan's place for a timed phase, so G must be sent there, or it never arrives
+  // and the plan waits until the cell stops with not_following (seen live under load).
+  const sim::CellParams params;
+  const sim::Job job = sim::generate_job(6, 3, params);
+  sim::LowestFirstPolicy rule;
+  sim::CellState gripping = sim::initial_state(params, job);
+  gripping.phase_steps = params.grip_steps - 3;  // near the grip's end: taken as done early, not lost
+  ProductionCycle cycle(params, job, gripping);
+  rule.reset(params, job, cycle.state());
+  ASSERT_EQ(cycle.state().gripper_phase, sim::GripperPhase::kGripping);
+  std::array<StationView, sim::kAgentCount> views{};
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
+    const double home = sim::home_position(params, i);
+    views[i] = {home, home, p::ProgramKind::kNone, 0};
+  }
+  const double stack = cycle.state().y[sim::kGripper];
+  views[sim::kGripper] = {stack + 0.2, stack + 0.2, p::ProgramKind::kNone, 0};
+  cycle.resync(views);
+  const CycleStep r = cycle.step(views, rule, 1);
+  const StationIntent& g = r.intents[sim::kGripper];
+  ASSERT_TRUE(g.move_to.has_value()) << "G is not sent back to the stack";
+  EXPECT_DOUBLE_EQ(*g.move_to, stack);
+}
+
 }  // namespace
 }  // namespace hbeam::daemon

@@ -139,6 +139,8 @@ class Cell {
     int lost_steps = 0;                     // consecutive steps a station matched no plan state
     bool resync = false;                    // re-base the plan on the stations at the next step
     bool lookahead_due = false;             // a plate event: a fresh lookahead once the step is sent
+    std::uint64_t held_at_event = 0;        // the cell's held and waiting step counts at the last plate
+    std::uint64_t waits_at_event = 0;       // event (the stall log says what the plan did since)
     std::chrono::steady_clock::time_point planning_since{};
     std::chrono::steady_clock::time_point checkpointed_at{};
     std::uint64_t generation = 0;
