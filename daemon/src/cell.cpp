@@ -556,6 +556,9 @@ void Cell::begin_plan(const Prediction& prediction) {
     return;
   }
   controllers_.active().reset(config_.cell, j.job, j.start);
+  // The job's steps are the stations' from the plan's first step: the clock's base is taken then
+  // (a job started the moment the last ended would otherwise count from that job's base).
+  stepped_last_tick_ = false;
   spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
                j.lb_steps);
   emit({{"event", "job.plan"}, {"job", j.id}, {"predicted_steps", j.predicted_steps},

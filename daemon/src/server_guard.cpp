@@ -30,6 +30,20 @@ bool is_resource_exhaustion(const boost::system::error_code& ec) noexcept {
   return v == EMFILE || v == ENFILE || v == ENOBUFS || v == ENOMEM;
 }
 
+namespace {
+
+const char* exhaustion_name(int v) noexcept {
+  switch (v) {
+    case EMFILE: return "out of file descriptors for this process";
+    case ENFILE: return "out of file descriptors for the system";
+    case ENOBUFS: return "out of socket buffers";
+    case ENOMEM: return "out of memory";
+    default: return "out of resources";
+  }
+}
+
+}  // namespace
+
 void AcceptLoop::State::accept() {
   acceptor.async_accept([self = shared_from_this()](const boost::system::error_code& ec, tcp::socket socket) {
     if (self->stopped || ec == asio::error::operation_aborted) return;
@@ -39,10 +53,10 @@ void AcceptLoop::State::accept() {
     }
     if (!is_resource_exhaustion(ec)) return self->accept();  // that connection is gone; the next may work
     // Out of descriptors: the pending connection stays in the backlog; try again after a pause.
-    // The errno's text from the standard library: out of descriptors, Boost's category lookup is the
-    // one thing UBSan flagged here (an invalid vptr), and the value is all that is needed.
+    // Named without an error_category call: out of descriptors, UBSan's check of that virtual call
+    // cannot read the process's maps and reports an invalid vptr (the ASan build's CI failure).
     if (self->backoffs++ % 100 == 0)
-      spdlog::warn("accept: {}; backing off {} ms", std::generic_category().message(ec.value()),
+      spdlog::warn("accept: {} (errno {}); backing off {} ms", exhaustion_name(ec.value()), ec.value(),
                    self->backoff.count());
     self->timer.expires_after(self->backoff);
     self->timer.async_wait([self](const boost::system::error_code& tec) {

@@ -207,6 +207,44 @@ TEST(DaemonIntegration, AModelThatWouldNotFinishIsHandedToThePlannerWithTheReaso
   EXPECT_NE(ev[0][0].find("lookahead predicts a timeout"), std::string::npos) << ev[0][0];
 }
 
+TEST(DaemonIntegration, AJobStartedTheMomentTheLastEndsCountsOnlyItsOwnSteps) {
+  // The fixed policy predicts in well under a step, so a job started within a step of the last
+  // one's end began its plan before any idle step: it counted the stations' clock from the last
+  // job's base (631 steps at once), and the stall supervision handed it to the planner at once.
+  TempDir dir;
+  DaemonConfig cfg = test_config(dir);
+  cfg.controller = "fixed";
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  auto start = [&](int seed) {
+    return json{{"cmd", "job.start"}, {"count", 1}, {"seed", seed}, {"token", d->token()}};
+  };
+  auto r = test::request_when_ready(c, start(1), 20s);
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
+  constexpr int kJobs = 8;
+  int started = 1;
+  const auto deadline = std::chrono::steady_clock::now() + 60s;
+  while (started < kJobs && std::chrono::steady_clock::now() < deadline) {
+    // Asked again and again while the last runs: accepted within a millisecond of its end.
+    r = c.request(start(started + 1), 2s);
+    if (r && (*r)["ok"].get<bool>())
+      ++started;
+    else
+      std::this_thread::sleep_for(1ms);
+  }
+  ASSERT_EQ(started, kJobs);
+  ASSERT_TRUE(wait_status(c, idle_with_done_job, 60s));
+  EXPECT_EQ(d.stop(), 0);
+  const auto jobs = query(cfg.db, "SELECT id, status, makespan_steps, predicted_steps FROM jobs ORDER BY id");
+  ASSERT_EQ(jobs.size(), static_cast<std::size_t>(kJobs));
+  for (const auto& j : jobs) {
+    EXPECT_EQ(j[1], "done") << "job " << j[0];
+    EXPECT_LE(std::stoi(j[2]), std::stoi(j[3]) + 10) << "job " << j[0] << " counted steps that were not its own";
+  }
+  EXPECT_TRUE(query(cfg.db, "SELECT id FROM events WHERE kind='controller.fallback'").empty());
+}
+
 TEST(DaemonIntegration, RestartResumesFromTheRecordWithoutRedoingAPlate) {
   TempDir dir;
   const DaemonConfig cfg = test_config(dir);
