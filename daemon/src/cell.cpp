@@ -201,6 +201,12 @@ void Cell::on_reads_done() {
     if (auto v = guard_.check_reads(bank_.live(), bank_.read_ok())) latch_fault(v->code, v->message);
   }
   if (!bank_.all_read()) return;  // a link is down: no decision (a job latched link_lost)
+  // Cell time runs while the job runs, also through ticks in which the plan does not step (a station
+  // held in SAFE, reads that came late): the stations' clock counts them from the base, or a stall
+  // would vanish from the record's makespan (a job recorded under its LB). Not across a stop: that
+  // is downtime, counted apart.
+  if (mode_ == Mode::kRunning && job_ && job_->cycle && clock_base_counts_)
+    job_->step = std::max(job_->step, clock_base_job_step_ + stations_clock(false) + 1);
   if (mode_ == Mode::kIdle || mode_ == Mode::kRunning) {
     bool all_operational = true;
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
@@ -237,8 +243,11 @@ int Cell::stations_clock(bool rebase) {
   const auto& live = bank_.live();
   if (rebase) {
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) clock_base_[i] = live[i].station_time_us;
-    clock_base_job_step_ = job_->step;
+    // Counting on from the last base, the job's step already holds these reads' clock (plus the
+    // step being commanded): the new base goes on from there, not a step later.
+    clock_base_job_step_ = clock_base_counts_ ? job_->step - 1 : job_->step;
     clock_base_plan_step_ = job_->cycle->plan_step();
+    clock_base_counts_ = true;
   }
   int clock = 0;
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
@@ -559,6 +568,7 @@ void Cell::begin_plan(const Prediction& prediction) {
   // The job's steps are the stations' from the plan's first step: the clock's base is taken then
   // (a job started the moment the last ended would otherwise count from that job's base).
   stepped_last_tick_ = false;
+  clock_base_counts_ = false;
   spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
                j.lb_steps);
   emit({{"event", "job.plan"}, {"job", j.id}, {"predicted_steps", j.predicted_steps},
@@ -626,6 +636,7 @@ CommandReply Cell::resume() {
     // found in the record after a restart starts its plan from where the robots are.
     if (job_->cycle) {
       job_->resync = true;
+      clock_base_counts_ = false;  // the stop's time is downtime: counted afresh from the next step
     } else {
       job_->start = start_state();
       job_->planning_since = Clock::now();

@@ -670,7 +670,12 @@ class Rig {
       const double hi = std::chrono::duration<double>(*w.seen_done - w.start_sent).count() * steps_per_s;
       const double lo =
           std::chrono::duration<double>(w.seen_running.value_or(w.start_acked) - w.start_acked).count() * steps_per_s;
-      if (makespan > hi + 2.0) {
+      // A stop lands within a step: the step commanded just before it may or may not have run, and
+      // is counted as run. So each resumed stop may add one step to the makespan.
+      const auto resumes =
+          query(cfg_.db, "SELECT count(*) FROM events WHERE kind='job.resume' AND job_id=" + row[0]);
+      const double per_stop = resumes.empty() ? 0.0 : std::stod(resumes[0][0]);
+      if (makespan > hi + 2.0 + per_stop) {
         const std::string what = "job " + row[0] + ": makespan " + row[2] + " steps exceeds the cell time measured, " +
                                  std::to_string(hi) + " (record's elapsed_steps " + row[3] + ")";
         // Downtime counted twice once was this (ProductionRecordRegression below, fixed): counted,

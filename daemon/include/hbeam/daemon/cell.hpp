@@ -193,6 +193,7 @@ class Cell {
   int clock_base_job_step_ = 0;
   int clock_base_plan_step_ = 0;
   bool stepped_last_tick_ = false;  // the previous tick advanced the job (else the base is stale)
+  bool clock_base_counts_ = false;  // the base was taken in this run of the job (no stop since)
   bool stopping_ = false;
   EventSink events_;
 
