@@ -22,6 +22,7 @@
     timeScale: 1,
     mode: '?',
     controller: '',
+    controllerFallback: '',
     fault: null,
     job: null,            // status.job
     plates: [],           // [{y, side, status}]
@@ -81,6 +82,7 @@
     if (typeof s.time_scale === 'number') state.timeScale = s.time_scale;
     state.mode = s.state || state.mode;
     state.controller = s.controller || '';
+    state.controllerFallback = s.controller_fallback || '';
     state.fault = s.fault || null;
     state.lastJob = s.last_job || null;
     state.job = s.job || null;
@@ -460,7 +462,9 @@
     const mode = $('mode');
     mode.textContent = `mode ${state.mode}`;
     mode.className = 'badge ' + (state.mode === 'fault' ? 'badge-bad' : state.mode === 'running' ? 'badge-up' : '');
-    $('controller').textContent = state.controller ? `controller ${state.controller}` : '';
+    $('controller').textContent = state.controller
+      ? `controller ${state.controller}` + (state.controllerFallback ? ` (fallback: ${state.controllerFallback})` : '')
+      : '';
 
     const banner = $('fault');
     const faulted = state.mode === 'fault' || !!state.fault;
