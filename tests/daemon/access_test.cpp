@@ -514,7 +514,19 @@ TEST(StatusAccess, AStopBehindARequestStillBeingAnsweredIsCarriedOutAtOnceAndAns
   EXPECT_EQ((*second)["cmd"], "estop");
 }
 
+// UBSan checks a virtual call's vptr, on a cache miss, by probing the memory through a pipe: with no
+// descriptor left it reports any such call (a logger's, an error category's) as an invalid vptr. So
+// in the ASan+UBSan build this test cannot run; the release build and TSan run it.
+#if defined(__clang__) && defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define HBEAM_UBSAN_NEEDS_DESCRIPTORS 1
+#endif
+#endif
+
 TEST(StatusAccess, AcceptBacksOffWhenDescriptorsRunOut) {
+#ifdef HBEAM_UBSAN_NEEDS_DESCRIPTORS
+  GTEST_SKIP() << "UBSan's vptr check needs descriptors, which this test takes away";
+#endif
   StatusHarness h(StatusServer::Options{});
   rlimit saved{};
   ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &saved), 0);
