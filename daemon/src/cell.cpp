@@ -201,12 +201,6 @@ void Cell::on_reads_done() {
     if (auto v = guard_.check_reads(bank_.live(), bank_.read_ok())) latch_fault(v->code, v->message);
   }
   if (!bank_.all_read()) return;  // a link is down: no decision (a job latched link_lost)
-  // Cell time runs while the job runs, also through ticks in which the plan does not step (a station
-  // held in SAFE, reads that came late): the stations' clock counts them from the base, or a stall
-  // would vanish from the record's makespan (a job recorded under its LB). Not across a stop: that
-  // is downtime, counted apart.
-  if (mode_ == Mode::kRunning && job_ && job_->cycle && clock_base_counts_)
-    job_->step = std::max(job_->step, clock_base_job_step_ + stations_clock(false) + 1);
   if (mode_ == Mode::kIdle || mode_ == Mode::kRunning) {
     bool all_operational = true;
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
@@ -231,7 +225,13 @@ void Cell::on_reads_done() {
     }
     // A station held in SAFE (its watchdog) stopped while the others went on: the plan is re-based
     // on all of them once they run again.
-    if (mode_ == Mode::kRunning && job_ && job_->cycle) job_->resync = true;
+    if (mode_ == Mode::kRunning && job_ && job_->cycle) {
+      job_->resync = true;
+      // Cell time runs on through a tick the plan does not step: the stations' clock counts it from
+      // the base, or a stall would vanish from the record's makespan (a job recorded under its LB).
+      // Not across a stop: that is downtime, counted apart.
+      if (clock_base_counts_) job_->step = std::max(job_->step, clock_base_job_step_ + clock_since_base() + 1);
+    }
   }
   stepped_last_tick_ = false;
 }
@@ -242,13 +242,19 @@ int Cell::stations_clock(bool rebase) {
   // running program get ahead of it. The fastest clock counts; a slower station shows as trailing.
   const auto& live = bank_.live();
   if (rebase) {
+    // Counting on from the last base (no stop since), the new base goes on from where the stations'
+    // clock is now; after a stop, from the job's step.
+    const int job_step = clock_base_counts_ ? clock_base_job_step_ + clock_since_base() : job_->step;
     for (std::size_t i = 0; i < sim::kAgentCount; ++i) clock_base_[i] = live[i].station_time_us;
-    // Counting on from the last base, the job's step already holds these reads' clock (plus the
-    // step being commanded): the new base goes on from there, not a step later.
-    clock_base_job_step_ = clock_base_counts_ ? job_->step - 1 : job_->step;
+    clock_base_job_step_ = job_step;
     clock_base_plan_step_ = job_->cycle->plan_step();
     clock_base_counts_ = true;
   }
+  return clock_since_base();
+}
+
+int Cell::clock_since_base() const {
+  const auto& live = bank_.live();
   int clock = 0;
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
     const double d = static_cast<double>(live[i].station_time_us) - static_cast<double>(clock_base_[i]);

@@ -151,6 +151,7 @@ class Cell {
   void on_reads_done();
   void advance_job();
   [[nodiscard]] int stations_clock(bool rebase);
+  [[nodiscard]] int clock_since_base() const;  // the fastest station's steps since the base
   void record_step_timing(std::chrono::steady_clock::time_point decide_start);
   void begin_plan(const Prediction& prediction);
   void on_event(const CycleEvent& event);
