@@ -18,18 +18,22 @@ void check_sizes(std::size_t expected, std::span<T> params, std::span<const T> g
 template <typename T>
 RmsProp<T>::RmsProp(std::size_t size, const RmsPropConfig& config)
     : config_(config), square_avg_(size, T(0)) {
-  if (!(config.alpha >= 0.0 && config.alpha < 1.0) || !(config.eps > 0.0)) {
-    throw std::invalid_argument("RmsProp: alpha must lie in [0, 1) and eps be positive");
+  if (!(config.alpha >= 0.0 && config.alpha < 1.0) || !(config.eps > 0.0) || config.warmup_steps < 0) {
+    throw std::invalid_argument("RmsProp: alpha must lie in [0, 1), eps be positive and warmup_steps >= 0");
   }
 }
 
 template <typename T>
 void RmsProp<T>::step(std::span<T> params, std::span<const T> grads) {
   check_sizes(square_avg_.size(), params, grads);
+  ++t_;
+  const double warm = config_.warmup_steps > 0
+                          ? std::min(1.0, static_cast<double>(t_) / static_cast<double>(config_.warmup_steps))
+                          : 1.0;
   const auto alpha = static_cast<T>(config_.alpha);
   const auto one_minus_alpha = static_cast<T>(1.0 - config_.alpha);
   const auto eps = static_cast<T>(config_.eps);
-  const auto lr = static_cast<T>(config_.lr);
+  const auto lr = static_cast<T>(config_.lr * warm);
   const auto wd = static_cast<T>(config_.weight_decay);
   for (std::size_t i = 0; i < params.size(); ++i) {
     const T g = grads[i] + wd * params[i];

@@ -15,9 +15,13 @@ struct RmsPropConfig {
   double alpha = 0.99;  ///< smoothing constant of the squared-gradient average
   double eps = 1e-5;    ///< added to sqrt of the average
   double weight_decay = 0.0;  ///< L2 penalty added to the gradient
+  /// The learning rate rises linearly over the first warmup_steps steps (0: torch's RMSprop). Without
+  /// it the first steps are lr / sqrt(1 - alpha) = 10 lr long, as v starts at 0 and is not debiased.
+  std::int64_t warmup_steps = 0;
 };
 
-/// torch.optim.RMSprop (not centred, no momentum): v = a v + (1-a) g^2; p -= lr g / (sqrt(v)+eps).
+/// torch.optim.RMSprop (not centred, no momentum): v = a v + (1-a) g^2; p -= lr_t g / (sqrt(v)+eps),
+/// lr_t = lr min(1, t / warmup_steps).
 template <typename T>
 class RmsProp {
  public:
@@ -31,10 +35,13 @@ class RmsProp {
   [[nodiscard]] double lr() const noexcept { return config_.lr; }
   /// Squared-gradient averages.
   [[nodiscard]] std::span<const T> square_avg() const noexcept { return square_avg_; }
+  /// Number of steps taken.
+  [[nodiscard]] std::int64_t steps() const noexcept { return t_; }
 
  private:
   RmsPropConfig config_;
   std::vector<T> square_avg_;
+  std::int64_t t_ = 0;
 };
 
 /// Options of Adam (torch.optim.Adam defaults).
