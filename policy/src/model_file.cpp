@@ -192,9 +192,10 @@ void write_trunk(Writer& w, const TrunkConfig& t) {
   w.u8(t.recurrent ? 1 : 0);
   w.u8(0);
   w.dim(t.rnn_hidden);
+  w.f64(t.input_std_floor);
 }
 
-TrunkConfig read_trunk(Reader& r) {
+TrunkConfig read_trunk(Reader& r, std::uint32_t version) {
   TrunkConfig t;
   t.input_dim = r.dim("input_dim");
   const std::uint32_t layers = r.u32("layer count");
@@ -211,6 +212,12 @@ TrunkConfig read_trunk(Reader& r) {
   t.recurrent = r.flag("recurrent");
   if (r.u8("reserved byte") != 0) r.fail("reserved byte must be 0");
   t.rnn_hidden = r.dim("rnn_hidden");
+  if (version >= 3) {
+    t.input_std_floor = r.f64("input_std_floor");
+    if (t.input_std_floor < 0.0 || t.input_std_floor > kMaxInputStdFloor) {
+      r.fail("input_std_floor " + std::to_string(t.input_std_floor) + " out of range [0, 1e6]");
+    }
+  }
   return t;
 }
 
@@ -461,7 +468,7 @@ Model parse_model(std::span<const std::uint8_t> bytes,
     const std::string where = "actor '" + a.name + "'";
     r.set_context(where);
     if (!names.insert(a.name).second) r.fail("duplicate actor name");
-    a.config.trunk = read_trunk(r);
+    a.config.trunk = read_trunk(r, version);
     a.config.action_dim = r.dim("action_dim");
     a.config.log_std_init = r.f64("log_std_init");
     a.config.log_std_min = r.f64("log_std_min");
@@ -487,7 +494,7 @@ Model parse_model(std::span<const std::uint8_t> bytes,
     c.name = read_name(r);
     const std::string where = "critic '" + c.name + "'";
     r.set_context(where);
-    c.config.trunk = read_trunk(r);
+    c.config.trunk = read_trunk(r, version);
     c.config.value_count = r.dim("value_count");
     const Index expected = checked_count(c.config, where);
     c.input_stats = read_stats(r, c.config.trunk.input_dim);

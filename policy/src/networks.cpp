@@ -38,6 +38,9 @@ void validate(const TrunkConfig& c) {
   require(c.activation == Activation::relu || c.activation == Activation::tanh,
           "unknown activation");
   require(dim_ok(c.rnn_hidden), "rnn_hidden must be in [1, " + std::to_string(kMaxDim) + "]");
+  require(std::isfinite(c.input_std_floor) && c.input_std_floor >= 0.0 &&
+              c.input_std_floor <= kMaxInputStdFloor,
+          "input_std_floor must be finite and in [0, 1e6]");
 }
 
 void validate(const ActorConfig& c) {
@@ -125,8 +128,11 @@ void Trunk<T>::init(Rng& rng) {
 template <typename T>
 void Trunk<T>::refresh_normalizer() {
   norm_mean_ = stats_.mean().template cast<T>();
-  norm_inv_std_ =
-      (stats_.var().array() + RunningMeanStd::kEpsilon).rsqrt().matrix().template cast<T>();
+  const double floor_sq = config_.input_std_floor * config_.input_std_floor;
+  norm_inv_std_ = (stats_.var().array().max(floor_sq) + RunningMeanStd::kEpsilon)
+                      .rsqrt()
+                      .matrix()
+                      .template cast<T>();
 }
 
 template <typename T>

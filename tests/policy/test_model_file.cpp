@@ -43,7 +43,8 @@ struct FirstActorOffsets {
   static constexpr std::size_t kName = kKind + 4;             // u32 length + 7 bytes
   static constexpr std::size_t kInputDim = kName + 4 + 7;
   static constexpr std::size_t kActivation = kInputDim + 4 + 4 + 2 * 4 + 1;
-  static constexpr std::size_t kActionDim = kActivation + 3 + 4;
+  static constexpr std::size_t kStdFloor = kActivation + 3 + 4;  // f64, format 3 on
+  static constexpr std::size_t kActionDim = kStdFloor + 8;
   static constexpr std::size_t kOutput = kActionDim + 4 + 24;  // after the three f64 log-std bounds
   static constexpr std::size_t kStats = kOutput + 4;
   static constexpr std::size_t kParamCount = kStats + 8 + 16 * test::kGripperObs;
@@ -166,8 +167,8 @@ TEST(ModelFile, RefusesWrongMagicVersionAndLayout) {
   magic[0] = 'X';
   EXPECT_NE(parse_error(magic).find("bad magic"), std::string::npos);
   Bytes version = good;
-  put_u32(version, 8, 3);
-  EXPECT_EQ(parse_error(version), "unsupported format version 3 (this build reads versions 1 to 2)");
+  put_u32(version, 8, 4);
+  EXPECT_EQ(parse_error(version), "unsupported format version 4 (this build reads versions 1 to 3)");
   EXPECT_EQ(parse_error(good, 4),
             "observation layout version 3 does not match the expected version 4");
   EXPECT_EQ(parse_error(good, 3), "(accepted)");
@@ -209,6 +210,11 @@ TEST(ModelFile, RefusesInconsistentContentEvenWithAValidChecksum) {
   put_u64(var, FirstActorOffsets::kStats + 8 + 8 * test::kGripperObs, std::bit_cast<std::uint64_t>(-1.0));
   fix_crc(var);
   EXPECT_EQ(parse_error(var), "actor 'gripper': negative input statistics variance");
+
+  Bytes floor = good;
+  put_u64(floor, FirstActorOffsets::kStdFloor, std::bit_cast<std::uint64_t>(-0.5));
+  fix_crc(floor);
+  EXPECT_EQ(parse_error(floor), "actor 'gripper': input_std_floor -0.500000 out of range [0, 1e6]");
 
   Bytes kind = good;
   put_u32(kind, FirstActorOffsets::kKind, 2);

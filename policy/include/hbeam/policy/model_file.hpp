@@ -13,7 +13,9 @@
 //   networks: every actor, then the critic if present; each:
 //     u32 kind (1 actor, 2 critic); u32 name length (1..64) + name bytes
 //     trunk: u32 input_dim; u32 layer count L; u32 width[L]; u8 layer_norm; u8 activation
-//            (0 relu, 1 tanh); u8 recurrent; u8 reserved = 0; u32 rnn_hidden
+//            (0 relu, 1 tanh); u8 recurrent; u8 reserved = 0; u32 rnn_hidden;
+//            f64 input_std_floor (version 3 on, in [0, 1e6]; version 1 and 2 files: 0, the
+//            normalisation they were trained with)
 //     actor:  u32 action_dim; f64 log_std_init; f64 log_std_min; f64 log_std_max;
 //             u32 output (version 2 on: 0 the mean, 1 tanh of the mean; version 1 files: the mean)
 //     critic: u32 value_count
@@ -44,7 +46,7 @@ namespace hbeam::policy {
 /// Magic bytes at the start of every model file.
 inline constexpr char kModelMagic[8] = {'H', 'B', 'P', 'O', 'L', 'M', 'D', 'L'};
 /// Format version this build writes (and the newest it reads).
-inline constexpr std::uint32_t kModelFormatVersion = 2;
+inline constexpr std::uint32_t kModelFormatVersion = 3;
 /// Oldest format version this build reads (version 1 has no actor output field).
 inline constexpr std::uint32_t kOldestModelFormatVersion = 1;
 /// Actor output field: the action is the Gaussian mean.

@@ -2,7 +2,7 @@
 
 // Actor and critic networks of rMAPPO (and MAPPO with recurrent = false).
 //
-//   Trunk  = running input normalisation -> [Linear -> act (-> LayerNorm)] x hidden.size()
+//   Trunk  = running input normalisation (std floored, clipped) -> [Linear -> act (-> LayerNorm)] x hidden.size()
 //            -> GRU(rnn_hidden)              (recurrent = true, rMAPPO)
 //            -> Linear(rnn_hidden) -> act     (recurrent = false, MAPPO ablation)
 //   Actor  = Trunk(observation) -> GaussianHead(action_dim)
@@ -46,7 +46,14 @@ struct TrunkConfig {
   Activation activation = Activation::relu;  ///< MLP nonlinearity
   bool recurrent = true;                     ///< GRU (rMAPPO) or Linear+activation (MAPPO)
   Index rnn_hidden = 64;                     ///< GRU hidden size / width of the replacement layer
+  /// Inputs are scaled by 1 / sqrt(max(var, floor^2) + 1e-8). With 0 (every network before format 3)
+  /// a feature that never varied is scaled by 1e4, so the first time it moves it hits the clip; with
+  /// 1 no feature is ever amplified (the cell's features lie in [0, 1]) and wide ones are still scaled.
+  double input_std_floor = 0.0;
 };
+
+/// Largest input_std_floor accepted (also bounds what a model file may ask).
+inline constexpr double kMaxInputStdFloor = 1e6;
 
 /// Shape of an actor network.
 struct ActorConfig {
