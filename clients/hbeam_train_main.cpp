@@ -18,6 +18,7 @@
 #include "hbeam/policy/mappo_trainer.hpp"
 #include "hbeam/policy/model_file.hpp"
 #include "hbeam/policy/off_policy_trainer.hpp"
+#include "hbeam/sim/reward_check.hpp"
 #include <nlohmann/json.hpp>
 
 namespace {
@@ -38,6 +39,8 @@ constexpr const char* kUsage =
     "                   [--batch N] [--buffer N] [--warmup N] [--update-every N] [--tau X] [--gamma X]\n"
     "                   [--alpha X] [--reward-scale X] [--noise X] [--critic-hidden H] [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
+    "       hbeam-train --check-reward [--jobs N] [--cell FILE]   no stall may out-earn the lowest-first\n"
+    "                  rule (README, Rewards); exit 0 if none does, 1 if one does\n"
     "  --steps N       environment steps to train for (default 2000000)\n"
     "  --out FILE      model file (default models/<algo>.hbm); the best validated model is kept\n"
     "  --log FILE      CSV log of every iteration (default <out>.csv); <out>.json notes the run\n"
@@ -358,9 +361,60 @@ int run_sweep(Options o, const hbeam::sim::CellParams& params) {
   return 0;
 }
 
+// --check-reward [--jobs N] [--cell FILE]: the reward check of issue #15 (sim/reward_check.hpp).
+int check_reward_main(int argc, char** argv) {
+  hbeam::sim::RewardCheckOptions options;
+  std::optional<std::string> cell;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto value = [&]() -> std::string {
+        if (i + 1 >= argc) fail(a + " needs a value");
+        return argv[++i];
+      };
+      if (a == "--check-reward") continue;
+      if (a == "--jobs") {
+        options.jobs = static_cast<std::size_t>(hbeam::cli::parse_whole(value(), "--jobs", 1, 1'000'000));
+      } else if (a == "--cell") {
+        cell = value();
+      } else {
+        fail("--check-reward takes only --jobs N and --cell FILE (got '" + a + "')");
+      }
+    }
+  } catch (const hbeam::cli::ArgError& e) {
+    fail(e.what());
+  }
+  try {
+    const auto params = cell ? hbeam::sim::CellParams::from_file(*cell) : hbeam::sim::CellParams{};
+    options.threads = 2;
+    const auto start = std::chrono::steady_clock::now();
+    const hbeam::sim::RewardCheckResult r = hbeam::sim::check_reward(params, options);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    for (const auto& v : r.violations)
+      std::printf("violation: %s\n", hbeam::sim::format_violation(v).c_str());
+    std::string variants;
+    for (const auto& name : hbeam::sim::reward_check_variants())
+      variants += (variants.empty() ? "" : ", ") + name;
+    std::printf(
+        "reward check (gamma %g): %zu jobs of %zu-%zu plates (the rule failed %zu), %zu decision points, "
+        "%zu comparisons with %s: %zu violations, %zu ties, worst margin %.3g (%.3g untied) in %.1f s\n",
+        params.reward.gamma, r.jobs, options.min_plates, options.max_plates, r.rule_failures,
+        r.decision_points, r.comparisons, variants.c_str(), r.violation_count, r.ties, r.worst_margin,
+        r.least_untied_margin, seconds);
+    std::printf("closest: %s\n", hbeam::sim::format_violation(r.worst).c_str());
+    std::printf("closest not tied: %s\n", hbeam::sim::format_violation(r.least_untied).c_str());
+    return r.ok() ? 0 : 1;
+  } catch (const std::exception& e) {
+    fail(e.what());
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--check-reward") return check_reward_main(argc, argv);
+  }
   Options o;
   try {
     o = parse(argc, argv);

@@ -11,6 +11,7 @@ hbeam_add_module(sim
     src/job_generator.cpp
     src/observation.cpp
     src/planner.cpp
+    src/reward_check.cpp
   PUBLIC_DEPS nlohmann_json::nlohmann_json Threads::Threads)
 
 # libFuzzer harnesses for the job-file and cell-parameter loaders: clang only. The sim sources are

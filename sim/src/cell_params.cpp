@@ -97,15 +97,18 @@ void CellParams::validate() const {
   require(std::isfinite(gripper_home) && gripper_home >= 0.0 && gripper_home <= beam_length, "gripper_home",
           "must lie on the track [0, beam_length]", gripper_home);
   require_non_negative(reward.gripper_distance_weight, "reward.gripper_distance_weight");
-  require(std::isfinite(reward.gripper_idle_bonus), "reward.gripper_idle_bonus", "must be finite",
-          reward.gripper_idle_bonus);
   require_non_negative(reward.welder_distance_weight, "reward.welder_distance_weight");
   require_non_negative(reward.cooperation_bonus, "reward.cooperation_bonus");
-  require_non_negative(reward.separation_weight, "reward.separation_weight");
-  require_positive(reward.separation_margin, "reward.separation_margin");
   require_non_negative(reward.step_penalty, "reward.step_penalty");
   require_non_negative(reward.unfinished_plate_penalty, "reward.unfinished_plate_penalty");
   require_non_negative(reward.collision_penalty, "reward.collision_penalty");
+  // |Phi| <= w_G + 2 w_W: a crash must cost more than any shaping it could cut short.
+  require(reward.collision_penalty >= reward.gripper_distance_weight + 2.0 * reward.welder_distance_weight,
+          "reward.collision_penalty",
+          "must be at least reward.gripper_distance_weight + 2 * reward.welder_distance_weight",
+          reward.collision_penalty);
+  require(std::isfinite(reward.gamma) && reward.gamma > 0.0 && reward.gamma <= 1.0, "reward.gamma",
+          "must be in (0, 1]", reward.gamma);
 }
 
 CellParams CellParams::from_json(const nlohmann::json& json) {
@@ -117,16 +120,25 @@ CellParams CellParams::from_json(const nlohmann::json& json) {
     return Reader([&field, key](const nlohmann::json& v) { read_integer(v, key, field); });
   };
   RewardParams& r = p.reward;
+  // Keys of the old, non-potential reward stay errors, with the reason rather than just "unknown".
+  auto removed = [](const char* key) {
+    return Reader([key](const nlohmann::json&) {
+      throw ConfigError(
+          std::string("cell parameter '") + key +
+          "' was removed: the reward's distance terms are potential-based now (README, Rewards)");
+    });
+  };
   const std::map<std::string, Reader> reward_readers = {
       {"gripper_distance_weight", number(r.gripper_distance_weight, "reward.gripper_distance_weight")},
-      {"gripper_idle_bonus", number(r.gripper_idle_bonus, "reward.gripper_idle_bonus")},
       {"welder_distance_weight", number(r.welder_distance_weight, "reward.welder_distance_weight")},
       {"cooperation_bonus", number(r.cooperation_bonus, "reward.cooperation_bonus")},
-      {"separation_weight", number(r.separation_weight, "reward.separation_weight")},
-      {"separation_margin", number(r.separation_margin, "reward.separation_margin")},
       {"step_penalty", number(r.step_penalty, "reward.step_penalty")},
       {"unfinished_plate_penalty", number(r.unfinished_plate_penalty, "reward.unfinished_plate_penalty")},
       {"collision_penalty", number(r.collision_penalty, "reward.collision_penalty")},
+      {"gamma", number(r.gamma, "reward.gamma")},
+      {"gripper_idle_bonus", removed("reward.gripper_idle_bonus")},
+      {"separation_weight", removed("reward.separation_weight")},
+      {"separation_margin", removed("reward.separation_margin")},
   };
   const std::map<std::string, Reader> readers = {
       {"beam_length", number(p.beam_length, "beam_length")},
@@ -176,14 +188,12 @@ nlohmann::json CellParams::to_json() const {
       {"gripper_home", gripper_home},
       {"reward",
        {{"gripper_distance_weight", reward.gripper_distance_weight},
-        {"gripper_idle_bonus", reward.gripper_idle_bonus},
         {"welder_distance_weight", reward.welder_distance_weight},
         {"cooperation_bonus", reward.cooperation_bonus},
-        {"separation_weight", reward.separation_weight},
-        {"separation_margin", reward.separation_margin},
         {"step_penalty", reward.step_penalty},
         {"unfinished_plate_penalty", reward.unfinished_plate_penalty},
-        {"collision_penalty", reward.collision_penalty}}},
+        {"collision_penalty", reward.collision_penalty},
+        {"gamma", reward.gamma}}},
   };
 }
 

@@ -27,6 +27,8 @@ Environment::Environment(const CellParams& params) : params_(params) {
   job_.push_back(Plate{0, 0.0});
   state_ = initial_state(params_, job_);
   lb_steps_ = lower_bound_steps(params_, job_);
+  potential_ = compute_potential();
+  prev_potential_ = potential_;
 }
 
 void Environment::reset(const Job& job) {
@@ -38,6 +40,8 @@ void Environment::restore(const Job& job, const CellState& state) {
   job_ = job;
   state_ = state;
   lb_steps_ = lower_bound_steps(params_, job_);
+  potential_ = compute_potential();
+  prev_potential_ = potential_;
 }
 
 void Environment::move_agents(const Actions& actions) noexcept {
@@ -179,45 +183,73 @@ void Environment::count_waiting() noexcept {
   }
 }
 
+std::array<double, kAgentCount> Environment::compute_potential() const noexcept {
+  const RewardParams& r = params_.reward;
+  std::array<double, kAgentCount> phi{};
+  const double inv_length = 1.0 / params_.beam_length;
+  const double g = state_.y[kGripper];
+  // G: the pending plate nearest it while it carries (the paper sums the distances to all of them,
+  // which pulls G to their median, where there may be no plate). Moving towards the nearest keeps it
+  // the nearest, so this target does not jump under the lowest-first rule.
+  int target = -1;
+  if (state_.gripper_phase == GripperPhase::kCarrying) {
+    for (std::size_t i = 0; i < job_.size(); ++i) {
+      if (state_.plates[i] != PlateStatus::kPending) continue;
+      if (target < 0 || std::abs(job_[i].y - g) < std::abs(job_[static_cast<std::size_t>(target)].y - g))
+        target = static_cast<int>(i);
+    }
+    if (target >= 0)
+      phi[kGripper] =
+          -r.gripper_distance_weight * std::abs(g - job_[static_cast<std::size_t>(target)].y) * inv_length;
+  }
+  // Welders: per side, the next plate (G's target if on this side, else the pending plate nearest G's
+  // home, where G's next trip starts) pulls the one welder that may serve it and is nearer; pulling
+  // both, or pulling them to G as the paper does, would pull track mates into each other.
+  const double home = home_position(params_, kGripper);
+  for (int side = 0; side < 2; ++side) {
+    int next = target >= 0 && job_[static_cast<std::size_t>(target)].side == side ? target : -1;
+    if (next < 0) {
+      for (std::size_t i = 0; i < job_.size(); ++i) {
+        if (state_.plates[i] != PlateStatus::kPending || job_[i].side != side) continue;
+        if (next < 0 || std::abs(job_[i].y - home) < std::abs(job_[static_cast<std::size_t>(next)].y - home))
+          next = static_cast<int>(i);
+      }
+    }
+    if (next < 0) continue;
+    const Plate& plate = job_[static_cast<std::size_t>(next)];
+    std::size_t server = 0;
+    double distance = 0.0;
+    for (std::size_t w = low_welder(side); w <= low_welder(side) + 1; ++w) {
+      if (!welder_can_serve(params_, w, plate)) continue;
+      const double d = std::abs(state_.y[w] - plate.y);
+      if (server == 0 || d < distance) {
+        server = w;
+        distance = d;
+      }
+    }
+    if (server != 0) phi[server] = -r.welder_distance_weight * distance * inv_length;
+  }
+  return phi;
+}
+
 StepResult Environment::rewards() const noexcept {
   const RewardParams& r = params_.reward;
   StepResult out;
-  const double inv_length = 1.0 / params_.beam_length;
-  const double g = state_.y[kGripper];
-  // G: pulled to the nearest unfinished plate while carrying (the paper sums the distances to all of
-  // them, which pulls G to their median, where there may be no plate); a constant while it returns
-  // and grips, the non-cooperative period.
-  if (state_.gripper_phase == GripperPhase::kCarrying) {
-    double nearest = params_.beam_length;
-    for (std::size_t i = 0; i < job_.size(); ++i) {
-      if (state_.plates[i] != PlateStatus::kDone) nearest = std::min(nearest, std::abs(g - job_[i].y));
-    }
-    out.rewards[kGripper] = -r.gripper_distance_weight * nearest * inv_length;
-  } else if (state_.gripper_phase == GripperPhase::kReturning ||
-             state_.gripper_phase == GripperPhase::kGripping) {
-    out.rewards[kGripper] = r.gripper_idle_bonus;
-  }
-  // Welders: the one of each track nearer G is pulled to it (pulling both would pull them into each
-  // other); both are pushed apart near d_safe; welding earns the cooperation bonus.
-  for (int side = 0; side < 2; ++side) {
-    const std::size_t low = low_welder(side);
-    const std::size_t high = low + 1;
-    const std::size_t nearer = std::abs(state_.y[high] - g) < std::abs(state_.y[low] - g) ? high : low;
-    const double shortfall =
-        std::max(0.0, params_.safe_separation + r.separation_margin - track_separation(state_, side));
-    for (std::size_t w = low; w <= high; ++w) {
-      const bool welding = state_.welder(w) == WelderPhase::kCooperating;
-      out.rewards[w] =
-          (w == nearer ? -r.welder_distance_weight * std::abs(state_.y[w] - g) * inv_length : 0.0) -
-          r.separation_weight * shortfall / r.separation_margin + (welding ? r.cooperation_bonus : 0.0);
-    }
+  // Potential-based shaping (Ng, Harada, Russell 1999): along any episode its discounted sum from a
+  // state s is -Phi(s) + gamma^n Phi(end), the same for every policy up to the last term, which is 0
+  // at a success (no plate pending) and <= 0 otherwise. So the distances guide, but only the team
+  // terms below decide which schedule is best, and failing can only cost more. Phi is the end state's
+  // own, not 0, so that a trainer that bootstraps a time-out sees exact shaping too.
+  for (std::size_t a = 0; a < kAgentCount; ++a) out.rewards[a] = r.gamma * potential_[a] - prev_potential_[a];
+  for (std::size_t w = kW1; w <= kW4; ++w) {
+    if (state_.welder(w) == WelderPhase::kCooperating) out.rewards[w] += r.cooperation_bonus;
   }
   const auto unfinished = static_cast<double>(job_.size()) - static_cast<double>(state_.plates_done);
   double team = -r.step_penalty - r.unfinished_plate_penalty * unfinished;
   for (double reward : out.rewards) team += reward;
   if (state_.collided) {
     // A crash ends the episode, so it is charged what the rest of it up to the limit would have cost
-    // as well: ending an episode by colliding is never cheaper than running out of time.
+    // as well, undiscounted: ending an episode by colliding is never cheaper than running out of time.
     const double remaining = static_cast<double>(params_.max_steps - state_.step);
     team -= r.collision_penalty + remaining * (r.step_penalty + r.unfinished_plate_penalty * unfinished);
   }
@@ -228,6 +260,7 @@ StepResult Environment::rewards() const noexcept {
 
 StepResult Environment::step(const Actions& actions) noexcept {
   if (state_.done) return StepResult{{}, 0.0, true};
+  prev_potential_ = potential_;
   ++state_.step;
   move_agents(actions);
   advance_phases();
@@ -241,6 +274,7 @@ StepResult Environment::step(const Actions& actions) noexcept {
       state_.done = true;
     }
   }
+  potential_ = compute_potential();
   return rewards();
 }
 

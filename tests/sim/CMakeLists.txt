@@ -4,5 +4,6 @@ hbeam_add_test(test_sim
     environment_test.cpp
     job_test.cpp
     observation_test.cpp
+    reward_check_test.cpp
     yardstick_test.cpp
   LIBS hbeam::sim)

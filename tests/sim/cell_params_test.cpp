@@ -32,6 +32,7 @@ TEST(CellParams, DefaultsAreTheSpecs) {
   EXPECT_EQ(p.max_steps, 2500);
   EXPECT_DOUBLE_EQ(p.min_plate_spacing, 0.2);
   EXPECT_EQ(p.max_plates, 32);
+  EXPECT_DOUBLE_EQ(p.reward.gamma, 0.995);  // The rMAPPO trainer's discount.
   EXPECT_NO_THROW(p.validate());
 }
 
@@ -41,11 +42,17 @@ TEST(CellParams, ParsesEveryKeyAndRoundTrips) {
   p.welder_speed = 2.5;
   p.grip_steps = 12;
   p.reward.step_penalty = 0.2;
+  p.reward.gamma = 0.99;
   const CellParams q = CellParams::from_json(p.to_json());
   EXPECT_EQ(q.to_json(), p.to_json());
   EXPECT_DOUBLE_EQ(q.beam_length, 10.0);
   EXPECT_EQ(q.grip_steps, 12);
   EXPECT_DOUBLE_EQ(q.reward.step_penalty, 0.2);
+  EXPECT_DOUBLE_EQ(q.reward.gamma, 0.99);
+  for (const char* key : {"gripper_distance_weight", "welder_distance_weight", "cooperation_bonus",
+                          "step_penalty", "unfinished_plate_penalty", "collision_penalty", "gamma"})
+    EXPECT_TRUE(p.to_json()["reward"].contains(key)) << key;
+  EXPECT_EQ(p.to_json()["reward"].size(), 7u);
 }
 
 TEST(CellParams, MissingKeysKeepDefaults) {
@@ -66,6 +73,11 @@ TEST(CellParams, BadValuesNameTheKey) {
   EXPECT_THAT(error_of({{"gripper_home", 8.5}}), HasSubstr("'gripper_home'"));
   EXPECT_THAT(error_of({{"arrival_tolerance", 0.15}}), HasSubstr("'arrival_tolerance' must be at most half"));
   EXPECT_THAT(error_of({{"reward", {{"step_penalty", -1.0}}}}), HasSubstr("'reward.step_penalty'"));
+  EXPECT_THAT(error_of({{"reward", {{"gamma", 0.0}}}}), HasSubstr("'reward.gamma' must be in (0, 1]"));
+  EXPECT_THAT(error_of({{"reward", {{"gamma", 1.5}}}}), HasSubstr("'reward.gamma'"));
+  // A crash must cost more than the most the shaping can pay back (|Phi| <= w_G + 2 w_W).
+  EXPECT_THAT(error_of({{"reward", {{"collision_penalty", 1.0}}}}),
+              HasSubstr("'reward.collision_penalty' must be at least"));
 }
 
 TEST(CellParams, ValuesWhoseStepCountsOverflowAreRefused) {
@@ -81,6 +93,9 @@ TEST(CellParams, ValuesWhoseStepCountsOverflowAreRefused) {
 TEST(CellParams, UnknownKeysAreErrors) {
   EXPECT_THAT(error_of({{"beam_lenght", 8.0}}), HasSubstr("unknown cell parameter 'beam_lenght'"));
   EXPECT_THAT(error_of({{"reward", {{"bonus", 1.0}}}}), HasSubstr("unknown cell parameter 'reward.bonus'"));
+  // The old reward's non-potential terms are refused with the reason.
+  for (const char* key : {"gripper_idle_bonus", "separation_weight", "separation_margin"})
+    EXPECT_THAT(error_of({{"reward", {{key, 0.05}}}}), HasSubstr("' was removed")) << key;
   EXPECT_THAT(error_of(nlohmann::json::array()), HasSubstr("must be a JSON object"));
 }
 

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "hbeam/sim/cell_rules.hpp"
+#include "hbeam/sim/lowest_first_policy.hpp"
 #include "scripted_controller.hpp"
 
 namespace hbeam::sim {
@@ -236,10 +237,11 @@ TEST(Environment, TrackMatesCloserThanSafeSeparationCollide) {
   EXPECT_FALSE(env.result().success);
   EXPECT_TRUE(last.done);
   // The collision penalty, 10, plus the rest of the episode's step and plate penalties,
-  // (2500 - 12) * (0.1 + 0.01 * 1) = 273.68, plus this step's: G carrying at 0, 4 m from the plate
-  // (-1.0 * 4 / 8 = -0.5), W1 at 3.6 pulled to G (-0.2 * 3.6 / 8 = -0.09), both mates 0.7 m short of
-  // 1.5 m (-0.07 each), the step (-0.1) and the plate (-0.01): -284.52.
-  EXPECT_NEAR(last.team_reward, -284.52, 1e-9);
+  // (2500 - 12) * (0.1 + 0.01 * 1) = 273.68, plus this step's: the step (-0.1), the plate (-0.01) and the
+  // shaping gamma * Phi' - Phi. G carries at 0, 4 m from the plate: 0.995 * -0.5 + 0.5 = 0.0025. The
+  // serving welder (W1 and W2 are equally near) is 0.7 m from it before and 0.4 m after:
+  // 0.995 * (-0.5 * 0.4 / 8) + 0.5 * 0.7 / 8 = 0.018875. Total -283.768625.
+  EXPECT_NEAR(last.team_reward, -283.768625, 1e-9);
 }
 
 TEST(Environment, SeparationOfExactlySafeIsNoCollision) {
@@ -265,49 +267,52 @@ TEST(Environment, TimesOutAtTheStepLimit) {
 }
 
 TEST(Environment, TeamRewardOfTheFirstStep) {
-  // One plate at y = 2.0. Step 1: G grips (idle bonus 0.05). W1 and W3 are nearer G on their
-  // tracks, and at G's y: 0. W2 and W4 are not pulled. Separations are 8 m: no push.
-  // Team: 0.05 - 0.1 (step) - 0.01 * 1 (unfinished) = -0.06.
+  // One plate at y = 2.0 on the left. Step 1: G grips (not carrying: Phi_G = 0). The plate's serving
+  // welder is W1, 2 m from it (W2 is 6 m): Phi_W1 = -0.5 * 2 / 8 = -0.125 before and after, so its
+  // shaping is 0.995 * -0.125 + 0.125 = 0.000625: standing still is neither paid nor charged beyond
+  // that, which the terminal potential takes back. Team: 0.000625 - 0.1 (step) - 0.01 (plate).
   Environment env;
   env.reset(make_job({{0, 2.0}}));
+  EXPECT_NEAR(env.potential()[kW1], -0.125, 1e-12);
   const StepResult r = env.step(Actions{});
-  EXPECT_NEAR(r.rewards[kGripper], 0.05, 1e-12);
-  EXPECT_NEAR(r.rewards[kW1], 0.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kW1], 0.000625, 1e-12);
   EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-12);
-  EXPECT_NEAR(r.team_reward, -0.06, 1e-12);
+  EXPECT_NEAR(r.team_reward, 0.000625 - 0.11, 1e-12);
 }
 
 TEST(Environment, ShapedRewardsWhileCarrying) {
-  // Plates at 2.0 (left) and 5.0 (right). After the grip G moves to 0.2 (step 11): nearest plate
-  // 1.8 m away: -1.0 * 1.8 / 8 = -0.225. W1 moved up 0.3 a step to 3.3 (11 steps): nearer G than
-  // W2 (8.0), pulled: -0.2 * 3.1 / 8 = -0.0775. W3/W4 (0 and 8): W3 at 0.2 from G: -0.005.
-  // Separation of W1-W2 is 4.7: no push.
+  // Plates at 2.0 (left) and 5.0 (right). After the grip G moves from 0 to 0.2 (step 11), towards its
+  // nearest plate: Phi_G from -1.0 * 2 / 8 = -0.25 to -1.8 / 8 = -0.225, so 0.995 * -0.225 + 0.25 =
+  // 0.026125. W1 (the left plate's server) moved up 0.3 a step, from 3.0 to 3.3, away from it:
+  // Phi_W1 from -0.5 * 1.0 / 8 to -0.5 * 1.3 / 8: 0.995 * -0.08125 + 0.0625 = -0.01834375. The right
+  // plate's server is W4 (3 m from it; W3 is 5 m): it stays, 0.995 * -0.1875 + 0.1875 = 0.0009375.
   Environment env;
   env.reset(make_job({{0, 2.0}, {1, 5.0}}));
   StepResult r;
   for (int i = 0; i < 10; ++i) r = env.step(Actions{0, 1, 0, 0, 0});
   r = env.step(Actions{1, 1, 0, 0, 0});
-  EXPECT_NEAR(r.rewards[kGripper], -0.225, 1e-12);
-  EXPECT_NEAR(r.rewards[kW1], -0.0775, 1e-12);
+  EXPECT_NEAR(r.rewards[kGripper], 0.026125, 1e-12);
+  EXPECT_NEAR(r.rewards[kW1], -0.01834375, 1e-12);
   EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-12);
-  EXPECT_NEAR(r.rewards[kW3], -0.005, 1e-12);
+  EXPECT_NEAR(r.rewards[kW3], 0.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kW4], 0.0009375, 1e-12);
   // Team: sum - 0.1 - 0.01 * 2.
-  EXPECT_NEAR(r.team_reward, -0.225 - 0.0775 - 0.005 - 0.12, 1e-12);
+  EXPECT_NEAR(r.team_reward, 0.026125 - 0.01834375 + 0.0009375 - 0.12, 1e-12);
 }
 
-TEST(Environment, MatesArePushedApartNearSafeSeparation) {
-  // W2 comes down to 1.25 m above W1 (at 0): 0.25 m short of d_safe + margin = 1.5 m, so both get
-  // -0.05 * 0.25 / 0.5 = -0.025 (W1 also is nearer G, at G's y: no pull).
+TEST(Environment, OnlyTheServingWelderIsPulledAndMatesAreNotPushed) {
+  // The plate at 2.0 is W1's (2 m; W2 is 6 m away). W2 coming down towards W1 earns nothing either
+  // way: there is no separation term (the shield keeps d_safe), and pulling both mates to one plate
+  // would pull them into each other.
   Environment env;
-  env.reset(make_job({{0, 6.0}}));
+  env.reset(make_job({{0, 2.0}}));
   StepResult r;
-  for (int i = 0; i < 22; ++i) r = env.step(Actions{0, 0, -1, 0, 0});  // 8 - 6.6 = 1.4 ...
-  r = env.step(Actions{0, 0, 0.5, 0, 0});                              // ... + 0.15 = 1.55.
-  EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-9);
-  r = env.step(Actions{0, 0, -1, 0, 0});  // 1.25.
-  EXPECT_NEAR(env.state().y[kW2], 1.25, 1e-9);
-  EXPECT_NEAR(r.rewards[kW1], -0.025, 1e-9);
-  EXPECT_NEAR(r.rewards[kW2], -0.025, 1e-9);
+  for (int i = 0; i < 5; ++i) r = env.step(Actions{0, 0, -1, 0, 0});
+  EXPECT_NEAR(env.state().y[kW2], 6.5, 1e-9);
+  EXPECT_NEAR(r.rewards[kW2], 0.0, 1e-12);
+  EXPECT_NEAR(env.potential()[kW2], 0.0, 1e-12);
+  EXPECT_NEAR(env.potential()[kW1], -0.125, 1e-12);
 }
 
 TEST(Environment, CooperationBonusWhileWelding) {
@@ -315,10 +320,55 @@ TEST(Environment, CooperationBonusWhileWelding) {
   env.reset(make_job({{0, 0.05}}));
   StepResult r;
   for (int i = 0; i < 11; ++i) r = env.step(Actions{});
-  // Step 11: welding at 0.05; G, W1 at 0.05; W3 at 0 (0.05 from G, nearer than W4). W1: +0.05 bonus.
+  // Step 11: welding at 0.05; no plate is pending, so every potential is 0 and W1 earns the bonus.
   EXPECT_NEAR(r.rewards[kW1], 0.05, 1e-12);
-  EXPECT_NEAR(r.rewards[kW3], -0.2 * 0.05 / 8.0, 1e-12);
-  EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);  // Cooperating: neither pulled nor idle.
+  EXPECT_NEAR(r.rewards[kW3], 0.0, 1e-12);
+  EXPECT_NEAR(r.rewards[kGripper], 0.0, 1e-12);
+  EXPECT_EQ(env.potential(), (std::array<double, kAgentCount>{}));
+  EXPECT_NEAR(r.team_reward, 0.05 - 0.11, 1e-12);
+}
+
+TEST(Environment, ShapingTelescopes) {
+  // Along an episode the discounted shaping sums to -Phi(start) + gamma^n Phi(end), whatever the
+  // actions: here a wandering scheduler that times out, and the lowest-first rule, which finishes
+  // (Phi(end) = 0).
+  const Job job = make_job({{0, 2.0}, {1, 5.5}, {0, 6.4}});
+  const double gamma = CellParams{}.reward.gamma;
+  auto shaping_sum = [&](Controller& c, double& phi_start, double& phi_end, double& discount_end) {
+    Environment env;
+    env.reset(job);
+    c.reset(env.params(), job, env.state());
+    phi_start = 0.0;
+    for (double p : env.potential()) phi_start += p;
+    double sum = 0.0, discount = 1.0;
+    Actions a{};
+    while (!env.done()) {
+      a.fill(0.0);
+      c.decide(env.params(), job, env.state(), a);
+      const StepResult r = env.step(a);
+      double shaping = 0.0;
+      for (std::size_t w = 0; w < kAgentCount; ++w) {
+        shaping += r.rewards[w];
+        if (w != kGripper && env.state().welder(w) == WelderPhase::kCooperating) shaping -= 0.05;
+      }
+      sum += discount * shaping;
+      discount *= gamma;
+    }
+    phi_end = 0.0;
+    for (double p : env.potential()) phi_end += p;
+    discount_end = discount;
+    return sum;
+  };
+  testing::ScriptedController wander([](const CellParams&, const Job&, const CellState& s, Actions& a) {
+    a = {std::sin(0.05 * s.step), std::cos(0.03 * s.step), 0.0, -std::sin(0.02 * s.step), 0.0};
+  });
+  double start = 0, end = 0, discount = 0;
+  double sum = shaping_sum(wander, start, end, discount);
+  EXPECT_NEAR(sum, -start + discount * end, 1e-9);
+  LowestFirstPolicy rule;
+  sum = shaping_sum(rule, start, end, discount);
+  EXPECT_EQ(end, 0.0);
+  EXPECT_NEAR(sum, -start, 1e-9);
 }
 
 TEST(Environment, RestoreContinuesExactlyAsBefore) {

@@ -17,17 +17,19 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-/// Shaped-reward constants of the paper's section 4.4 (the paper gives none; these are ours).
+/// The reward (README "Rewards"): the team terms of the paper's section 4.4 (time, unfinished plates,
+/// welding) plus potential-based shaping gamma * Phi(s') - Phi(s) on the distances, which changes no
+/// policy's ranking, so no shaping weight can make stalling pay. The paper's per-step distance terms
+/// (and our old idle bonus and separation term) did: see issue #15.
 struct RewardParams {
-  double gripper_distance_weight = 1.0;    ///< G carrying: -w * |y_G - nearest unfinished plate| / L.
-  double gripper_idle_bonus = 0.05;        ///< G: constant while returning home and gripping.
-  double welder_distance_weight = 0.2;    ///< The welder of a track nearer G: -w * |y_W - y_G| / L.
+  double gripper_distance_weight = 1.0;    ///< Phi_G = -w |y_G - nearest pending plate| / L, carrying.
+  double welder_distance_weight = 0.5;     ///< Phi_W = -w |y_W - its beam's next plate| / L, its server.
   double cooperation_bonus = 0.05;         ///< Welder: bonus per step spent riveting/welding.
-  double separation_weight = 0.05;         ///< Both mates: -w * (shortfall below d_safe + margin) / margin.
-  double separation_margin = 0.5;          ///< Metres above d_safe where the separation term starts.
   double step_penalty = 0.1;               ///< Team: subtracted every step.
   double unfinished_plate_penalty = 0.01;  ///< Team: subtracted per unfinished plate every step.
   double collision_penalty = 10.0;         ///< Team: on a collision, plus the rest of the episode's penalties.
+  /// Discount of the shaping: must be the trainer's discount, or the shaping does not telescope.
+  double gamma = 0.995;
 };
 
 /// Geometry, timing and rules of the cell; defaults are workcell.md's.

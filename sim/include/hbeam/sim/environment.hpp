@@ -13,8 +13,8 @@ namespace hbeam::sim {
 
 /// What one step returns.
 struct StepResult {
-  std::array<double, kAgentCount> rewards{};  ///< Each agent's shaped reward (section 4.4).
-  double team_reward = 0.0;                   ///< Shared reward: sum of rewards less penalties.
+  std::array<double, kAgentCount> rewards{};  ///< Each agent's shaping gamma * Phi' - Phi (+ weld bonus).
+  double team_reward = 0.0;                   ///< Shared reward: sum of rewards less the team penalties.
   bool done = false;                          ///< The episode ended at this step.
 };
 
@@ -55,6 +55,8 @@ class Environment {
   [[nodiscard]] bool done() const noexcept { return state_.done; }
   /// The job's lower bound.
   [[nodiscard]] int lower_bound() const noexcept { return lb_steps_; }
+  /// Each agent's shaping potential Phi of the current state (<= 0; 0 once no plate is pending).
+  [[nodiscard]] const std::array<double, kAgentCount>& potential() const noexcept { return potential_; }
 
   /// 1 for agents whose next action counts, 0 on their invalid timesteps.
   [[nodiscard]] std::array<float, kAgentCount> active_mask() const noexcept;
@@ -70,12 +72,15 @@ class Environment {
   void move_agents(const Actions& actions) noexcept;
   void advance_phases() noexcept;
   void count_waiting() noexcept;
+  [[nodiscard]] std::array<double, kAgentCount> compute_potential() const noexcept;
   [[nodiscard]] StepResult rewards() const noexcept;
 
   CellParams params_;
   Job job_;
   CellState state_;
   int lb_steps_ = 0;
+  std::array<double, kAgentCount> potential_{};       // Phi of state_.
+  std::array<double, kAgentCount> prev_potential_{};  // Phi of the state before the last step.
 };
 
 }  // namespace hbeam::sim
