@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -9,7 +10,9 @@
 #include <optional>
 #include <stdexcept>
 
+#include "hbeam/policy/actor_runtime.hpp"
 #include "hbeam/policy/advantage.hpp"
+#include "hbeam/policy/bootstrap.hpp"
 #include "hbeam/policy/learned_controller.hpp"
 #include "hbeam/policy/losses.hpp"
 #include "hbeam/policy/networks.hpp"
@@ -43,6 +46,7 @@ TrunkConfig trunk_config(const TrainerConfig& c, Index input_dim) {
   t.hidden = {c.hidden, c.hidden};
   t.recurrent = c.recurrent;
   t.rnn_hidden = c.hidden;
+  t.input_std_floor = c.input_std_floor;
   return t;
 }
 
@@ -51,6 +55,7 @@ ActorConfig actor_config(const TrainerConfig& c, Index input_dim) {
   a.trunk = trunk_config(c, input_dim);
   a.action_dim = 1;
   a.log_std_init = c.log_std_init;
+  a.log_std_min = c.log_std_min;
   return a;
 }
 
@@ -79,6 +84,7 @@ class Optimizer {
     } else {
       RmsPropConfig r;
       r.lr = lr;
+      r.warmup_steps = c.rmsprop_warmup;
       rms_.emplace(size, r);
     }
   }
@@ -102,6 +108,8 @@ struct EnvSlot {
   Rng rng;
   double episode_reward = 0.0;
   bool episode_start = true;
+  int step_limit = 0;      // The episode is cut (truncated) when the cell's step reaches this.
+  bool stagger = false;    // The first, shortened episode: its cut is not counted as an episode.
   EnvSlot(const sim::CellParams& params, std::uint64_t seed) : env(params), rng(seed) {}
 };
 
@@ -120,7 +128,57 @@ struct UpdateStats {
   double clip_fraction = 0.0;
   double grad_norm = 0.0;
   double value_loss = 0.0;
+  bool skipped = false;  // The approx KL was over the limit: no step was taken.
 };
+
+// The sampled policy for validation: the model's actors with Gaussian noise of their own std, seeded
+// by the job so that a result does not depend on which thread ran which job.
+class SampledController final : public sim::Controller {
+ public:
+  explicit SampledController(const Model& model) : runtime_(model) {
+    for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+      const char* name = a == sim::kGripper ? kGripperActor : kWelderActor;
+      agents_[a] = runtime_.add_agent(name);
+      for (const auto& record : model.actors) {
+        if (record.name != name) continue;
+        // The raw log std is the last entry of the flat layout (networks.hpp), clamped as the head does.
+        const double raw = static_cast<double>(record.parameters.back());
+        std_[a] = std::exp(std::clamp(raw, record.config.log_std_min, record.config.log_std_max));
+      }
+    }
+  }
+  std::string name() const override { return "sampled"; }
+  void reset(const sim::CellParams&, const sim::Job& job, const sim::CellState&) override {
+    runtime_.reset_all();
+    std::uint64_t seed = job.size();
+    for (const auto& plate : job.plates()) seed = sim::derive_seed(seed, std::bit_cast<std::uint64_t>(plate.y), 0);
+    rng_ = Rng(seed);
+  }
+  void decide(const sim::CellParams& params, const sim::Job& job, const sim::CellState& state,
+              sim::Actions& actions) noexcept override {
+    for (std::size_t a = 0; a < sim::kAgentCount; ++a) {
+      const std::span<float> obs = a == sim::kGripper ? std::span<float>(g_obs_) : std::span<float>(w_obs_);
+      sim::build_observation(params, job, state, a, obs);
+      float mean = 0.0f;
+      const bool ok = runtime_.act(agents_[a], obs, std::span<float>(&mean, 1)) == ActStatus::ok;
+      actions[a] = ok ? static_cast<double>(mean) + std_[a] * rng_.normal() : 0.0;
+    }
+    (void)sim::shield_actions(params, job, state, actions);
+  }
+
+ private:
+  ActorRuntime runtime_;
+  std::array<AgentId, sim::kAgentCount> agents_{};
+  std::array<double, sim::kAgentCount> std_{};
+  std::array<float, sim::kGripperObservationSize> g_obs_{};
+  std::array<float, sim::kWelderObservationSize> w_obs_{};
+  Rng rng_{0};
+};
+
+std::int64_t run_iterations(const TrainerConfig& c) {
+  const std::int64_t per = static_cast<std::int64_t>(c.envs) * c.rollout_steps;
+  return (c.total_steps + per - 1) / per;
+}
 
 }  // namespace
 
@@ -142,6 +200,21 @@ void TrainerConfig::validate() const {
   if (!(entropy_coef >= 0.0)) fail("entropy_coef must be non-negative");
   if (hidden < 1 || hidden > 1024) fail("hidden must be 1..1024");
   if (imitation_iterations < 0) fail("imitation_iterations must be non-negative");
+  if (rmsprop_warmup < 0) fail("rmsprop_warmup must be non-negative");
+  if (!(target_kl >= 0.0) || !std::isfinite(target_kl)) fail("target_kl must be finite and non-negative");
+  if (!(train_step_limit_factor >= 0.0) || !std::isfinite(train_step_limit_factor))
+    fail("train_step_limit_factor must be finite and non-negative");
+  if (!std::isfinite(log_std_init) || !std::isfinite(log_std_min) || log_std_init < log_std_min ||
+      log_std_min >= 2.0)
+    fail("log_std_init must be >= log_std_min, and log_std_min below 2 (the cap)");
+  if (!(input_std_floor >= 0.0 && input_std_floor <= kMaxInputStdFloor))
+    fail("input_std_floor must be in [0, 1e6]");
+  for (const PlateStage& stage : curriculum) {
+    if (stage.min_plates < 1 || stage.max_plates < stage.min_plates || stage.max_plates > sim::kMaxPlates)
+      fail("curriculum stages must be A-B, 1 <= A <= B <= 32");
+  }
+  if (curriculum.size() > static_cast<std::size_t>(run_iterations(*this)))
+    fail("curriculum has more stages than the run has iterations");
 }
 
 struct MappoTrainer::Impl {
@@ -164,6 +237,7 @@ struct MappoTrainer::Impl {
   int iteration = 0;
   std::int64_t env_steps = 0;
   Index hidden_dim = 0;
+  std::size_t stage = 0;  // Current curriculum stage.
 
   // Hidden states carried across iterations: gripper H x E, welders H x 4E, critic H x E.
   Matf carry_g, carry_w, carry_c;
@@ -173,10 +247,13 @@ struct MappoTrainer::Impl {
   Matf obs_g, obs_w, state, h_g, h_w, h_c;
   Vecf start_g, start_w, act_g, act_w, logp_g, logp_w, reward;
   Vecf teach_g, teach_w;  // the teacher's actions, filled while imitating
-  std::vector<std::uint8_t> done;
-  Matf values, active, boot;  // 5 x E*T normalised values, masks; 5 x E bootstrap values
+  std::vector<std::uint8_t> ends;  // StepEnd of every step
+  // 5 x E*T normalised values and masks; 5 x E*T values of the states cut by the time limit (return
+  // units, read where ends says kTruncated); 5 x E bootstrap values after the last step (return units).
+  Matf values, active, trunc_values, boot;
   Matf advantages, returns;   // 5 x E*T
   std::vector<std::vector<EpisodeRecord>> finished;  // per worker
+  std::vector<int> resets;                           // per worker, this iteration
 
   Impl(const TrainerConfig& c, const sim::CellParams& p)
       : config(c),
@@ -197,7 +274,14 @@ struct MappoTrainer::Impl {
     const auto T = static_cast<Index>(c.rollout_steps);
     for (Index e = 0; e < E; ++e) {
       envs.emplace_back(params, sim::derive_seed(c.seed, 5, static_cast<std::uint64_t>(e)));
-      new_episode(envs.back());
+      EnvSlot& slot = envs.back();
+      new_episode(slot);
+      // Staggered starts: env e's first episode is cut at (e+1)/E of its limit, so that the envs do
+      // not all reset together (and, with long jobs, all time out in the same rollout) ever after.
+      if (c.stagger_resets && e + 1 < E) {
+        slot.step_limit = std::max<int>(1, static_cast<int>(static_cast<std::int64_t>(slot.step_limit) * (e + 1) / E));
+        slot.stagger = true;
+      }
     }
     const unsigned worker_count = std::min<unsigned>(c.threads, static_cast<unsigned>(c.envs));
     for (unsigned w = 0; w < worker_count; ++w) {
@@ -206,6 +290,7 @@ struct MappoTrainer::Impl {
                                    Critic<float>(critic_config(c), 0)});
     }
     finished.resize(worker_count);
+    resets.assign(worker_count, 0);
     sync_workers();
     hidden_dim = gripper.hidden_dim();
     carry_g = Matf::Zero(hidden_dim, E);
@@ -226,24 +311,78 @@ struct MappoTrainer::Impl {
     teach_g.setZero(E * T);
     teach_w.setZero(kWelders * E * T);
     reward.resize(E * T);
-    done.assign(static_cast<std::size_t>(E * T), 0);
+    ends.assign(static_cast<std::size_t>(E * T), 0);
     values.resize(kAgents, E * T);
     active.resize(kAgents, E * T);
+    trunc_values.setZero(kAgents, E * T);
     boot.resize(kAgents, E);
-    validation_jobs = sim::standard_jobs(params, c.min_plates, c.max_plates, c.eval_jobs,
-                                         sim::derive_seed(c.seed, 0x7a11d, 0));
+    enter_stage(0);
     best.reset(snapshot());
   }
 
-  static std::int64_t total_iterations_of(const TrainerConfig& c) {
-    const std::int64_t per = static_cast<std::int64_t>(c.envs) * c.rollout_steps;
-    return (c.total_steps + per - 1) / per;
+  static std::int64_t total_iterations_of(const TrainerConfig& c) { return run_iterations(c); }
+
+  // The curriculum stage of a 1-based iteration: equal shares of the run.
+  [[nodiscard]] std::size_t stage_of(int it) const noexcept {
+    const auto stages = static_cast<std::int64_t>(config.curriculum.size());
+    if (stages == 0) return 0;
+    const std::int64_t total = std::max<std::int64_t>(1, total_iterations_of(config));
+    return static_cast<std::size_t>(std::min(stages - 1, (std::max(it, 1) - 1) * stages / total));
+  }
+
+  [[nodiscard]] PlateStage plates_of(std::size_t s) const noexcept {
+    if (config.curriculum.empty()) return {config.min_plates, config.max_plates};
+    return config.curriculum[s];
+  }
+
+  void enter_stage(std::size_t s) {
+    stage = s;
+    const PlateStage p = plates_of(s);
+    validation_jobs = sim::standard_jobs(params, p.min_plates, p.max_plates, config.eval_jobs,
+                                         sim::derive_seed(config.seed, 0x7a11d, s));
+  }
+
+  // The training cut of a job: factor x LB, below the cell's own limit so that the cut comes first.
+  [[nodiscard]] int step_limit_of(const sim::Environment& env) const noexcept {
+    if (!(config.train_step_limit_factor > 0.0)) return params.max_steps;
+    const double cut = std::ceil(config.train_step_limit_factor * env.lower_bound());
+    return static_cast<int>(std::clamp(cut, 1.0, static_cast<double>(params.max_steps - 1)));
   }
 
   void new_episode(EnvSlot& slot) {
-    slot.env.reset(detail::random_training_job(params, config.min_plates, config.max_plates, slot.rng));
+    const PlateStage p = plates_of(stage);
+    slot.env.reset(detail::random_training_job(params, p.min_plates, p.max_plates, slot.rng));
     slot.episode_reward = 0.0;
     slot.episode_start = true;
+    slot.step_limit = step_limit_of(slot.env);
+    slot.stagger = false;
+  }
+
+  // Every head's value (return units) at env's state, advancing a 1-column critic hidden state.
+  struct ValueProbe {
+    Critic<float>* critic;
+    const ValueNorm* norm;
+    Matf hidden;
+    float start;
+    Matf state = Matf(kState, 1);
+    std::array<float, sim::kAgentCount> operator()(const sim::Environment& env) {
+      env.global_state(std::span<float>(state.col(0).data(), kState));
+      const Vecf st = Vecf::Constant(1, start);
+      const auto& f = critic->forward(state, hidden, st, 1);
+      hidden = f.last_hidden;
+      start = 0.0f;
+      const Matf v = norm != nullptr ? norm->denormalize(f.values) : f.values;
+      std::array<float, sim::kAgentCount> out{};
+      for (Index a = 0; a < kAgents; ++a) out[static_cast<std::size_t>(a)] = v(a, 0);
+      return out;
+    }
+  };
+
+  // Bootstrap values (return units) of every agent at env e's current state (bootstrap.hpp).
+  std::array<float, sim::kAgentCount> bootstrap_of(WorkerNets& nets, Index e, bool episode_start) {
+    ValueProbe probe{&nets.critic, config.value_norm ? &value_norm : nullptr, carry_c.col(e),
+                     episode_start ? 1.0f : 0.0f};
+    return bootstrap_values(envs[static_cast<std::size_t>(e)].env, static_cast<float>(config.gamma), probe);
   }
 
   void sync_workers() {
@@ -268,7 +407,7 @@ struct MappoTrainer::Impl {
     WorkerNets& nets = workers[w];
     const Index B = e1 - e0;
     const auto T = static_cast<Index>(config.rollout_steps);
-    Matf gobs(kObsG, B), wobs(kObsW, kWelders * B), sobs(kState, B);
+    Matf gobs(kObsG, B), wobs(kObsW, kWelders * B), sobs(kState, B), step_values(kAgents, B);
     Vecf gstart(B), wstart(kWelders * B);
     const float g_std = std::exp(nets.gripper.head().log_std()(0));
     const float w_std = std::exp(nets.welder.head().log_std()(0));
@@ -316,6 +455,7 @@ struct MappoTrainer::Impl {
       const auto& wf =
           nets.welder.forward(wobs, carry_w.middleCols(e0 * kWelders, kWelders * B), wstart, kWelders * B);
       const auto& cf = nets.critic.forward(sobs, carry_c.middleCols(e0, B), gstart, B);
+      step_values = cf.values;  // A copy: a truncation's bootstrap below runs the critic again.
       if (hidden_dim > 0) {
         carry_g.middleCols(e0, B) = gf.last_hidden;
         carry_w.middleCols(e0 * kWelders, kWelders * B) = wf.last_hidden;
@@ -330,7 +470,7 @@ struct MappoTrainer::Impl {
         // While imitating, every other environment runs the student's mean actions, as it will be
         // run in use, so that the places where the deterministic policy stalls are visited and labelled.
         const float noise_scale = imitating && e % 2 == 0 ? 0.0f : 1.0f;
-        values.col(col) = cf.values.col(b);
+        values.col(col) = step_values.col(b);
         {
           const float noise = static_cast<float>(slot.rng.normal()) * noise_scale;
           const float a = gf.mean(0, b) + g_std * noise;
@@ -359,46 +499,62 @@ struct MappoTrainer::Impl {
         reward(col) = static_cast<float>(r.team_reward);
         slot.episode_reward += r.team_reward;
         slot.episode_start = false;
-        done[static_cast<std::size_t>(col)] = r.done ? 1 : 0;
+        auto& end = ends[static_cast<std::size_t>(col)];
+        end = static_cast<std::uint8_t>(StepEnd::kNone);
         if (r.done) {
+          // The cell's own step limit stays terminal: the critic sees the step count in its state.
+          end = static_cast<std::uint8_t>(StepEnd::kTerminal);
           const sim::EpisodeResult res = slot.env.result();
           finished[w].push_back({slot.env.job().size(), res.success,
                                  res.success ? res.makespan_steps : params.max_steps, res.lb_steps,
-                                 slot.episode_reward});
+                                 slot.episode_reward, false});
           new_episode(slot);
+          ++resets[w];
+        } else if (slot.env.state().step >= slot.step_limit) {
+          // The training time limit: the episode is cut, and the cut state's value (the carry now
+          // holds the critic's hidden state entering it) stands for what would have followed.
+          end = static_cast<std::uint8_t>(StepEnd::kTruncated);
+          const auto v = bootstrap_of(nets, e, false);
+          for (Index a = 0; a < kAgents; ++a) trunc_values(a, col) = v[static_cast<std::size_t>(a)];
+          if (!slot.stagger) {
+            const sim::EpisodeResult res = slot.env.result();
+            finished[w].push_back({slot.env.job().size(), false, res.makespan_steps, res.lb_steps,
+                                   slot.episode_reward, true});
+          }
+          new_episode(slot);
+          ++resets[w];
         }
       }
     }
     // Bootstrap values of the states after the last step (the carry stays as it is).
     for (Index b = 0; b < B; ++b) {
-      const EnvSlot& slot = envs[static_cast<std::size_t>(e0 + b)];
-      slot.env.global_state(std::span<float>(sobs.col(b).data(), kState));
-      gstart(b) = slot.episode_start ? 1.0f : 0.0f;
+      const Index e = e0 + b;
+      const auto v = bootstrap_of(nets, e, envs[static_cast<std::size_t>(e)].episode_start);
+      for (Index a = 0; a < kAgents; ++a) boot(a, e) = v[static_cast<std::size_t>(a)];
     }
-    const auto& cf = nets.critic.forward(sobs, carry_c.middleCols(e0, B), gstart, B);
-    boot.middleCols(e0, B) = cf.values;
   }
 
   void compute_advantages() {
     const auto E = static_cast<Index>(config.envs);
     const auto T = static_cast<Index>(config.rollout_steps);
     const Matf v = config.value_norm ? value_norm.denormalize(values) : values;
-    const Matf vb = config.value_norm ? value_norm.denormalize(boot) : boot;
     advantages.resize(kAgents, E * T);
     returns.resize(kAgents, E * T);
     const auto gamma = static_cast<float>(config.gamma);
     const auto lambda = static_cast<float>(config.gae_lambda);
     // GAE over each agent's own decisions (advantage.hpp), one environment's T steps at a time.
-    Vecf r_row(T), v_row(T), a_row(T), adv_row(T), ret_row(T);
+    Vecf r_row(T), v_row(T), a_row(T), t_row(T), adv_row(T), ret_row(T);
     for (Index e = 0; e < E; ++e) {
       const auto steps = static_cast<std::size_t>(T);
-      const std::span<const std::uint8_t> dones(done.data() + e * T, steps);
+      const std::span<const std::uint8_t> step_ends(ends.data() + e * T, steps);
       r_row = reward.segment(e * T, T);
       for (Index a = 0; a < kAgents; ++a) {
         v_row = v.row(a).segment(e * T, T).transpose();
         a_row = active.row(a).segment(e * T, T).transpose();
-        compute_gae({r_row.data(), steps}, {v_row.data(), steps}, dones, {a_row.data(), steps}, vb(a, e),
-                    gamma, lambda, {adv_row.data(), steps}, {ret_row.data(), steps});
+        t_row = trunc_values.row(a).segment(e * T, T).transpose();
+        compute_gae({r_row.data(), steps}, {v_row.data(), steps}, step_ends, {t_row.data(), steps},
+                    {a_row.data(), steps}, boot(a, e), gamma, lambda, {adv_row.data(), steps},
+                    {ret_row.data(), steps});
         advantages.row(a).segment(e * T, T) = adv_row.transpose();
         returns.row(a).segment(e * T, T) = ret_row.transpose();
       }
@@ -427,7 +583,8 @@ struct MappoTrainer::Impl {
   // While imitating (teach set) the chunk's actions are the teacher's and the step is behaviour cloning.
   UpdateStats update_actor(Actor<float>& net, Optimizer& opt, const Matf& obs, const Matf& h,
                            const Vecf& start, const Vecf& act, const Vecf& logp, bool is_welder,
-                           const std::vector<std::pair<Index, Index>>& chunks, const Vecf* teach) {
+                           const std::vector<std::pair<Index, Index>>& chunks, const Vecf* teach,
+                           double kl_limit) {
     const auto T = static_cast<Index>(config.rollout_steps);
     const auto L = static_cast<Index>(config.chunk_length);
     const auto B = static_cast<Index>(chunks.size());
@@ -459,15 +616,21 @@ struct MappoTrainer::Impl {
     const Vecf entropy = Vecf::Constant(N, net.entropy());
     const auto loss = ppo_actor_loss<float>(lp, old, adv, entropy, mask, static_cast<float>(config.clip_eps),
                                             static_cast<float>(config.entropy_coef));
-    net.backward(a, loss.d_log_prob, loss.d_entropy);
     UpdateStats s;
-    s.grad_norm =
-        static_cast<double>(clip_grad_norm<float>(net.gradients(), static_cast<float>(config.max_grad_norm)));
-    opt.step(net.parameters(), net.gradients());
     s.policy_loss = static_cast<double>(loss.policy_loss);
     s.entropy = static_cast<double>(loss.entropy);
     s.approx_kl = static_cast<double>(loss.approx_kl);
     s.clip_fraction = static_cast<double>(loss.clip_fraction);
+    // Early stop (as Stable-Baselines3): the policy has already moved this far from the one that
+    // collected the data, so this mini-batch takes no step and the epochs end.
+    if (s.approx_kl > kl_limit) {
+      s.skipped = true;
+      return s;
+    }
+    net.backward(a, loss.d_log_prob, loss.d_entropy);
+    s.grad_norm =
+        static_cast<double>(clip_grad_norm<float>(net.gradients(), static_cast<float>(config.max_grad_norm)));
+    opt.step(net.parameters(), net.gradients());
     return s;
   }
 
@@ -546,6 +709,12 @@ struct MappoTrainer::Impl {
     return detail::validate_model(params, validation_jobs, model, config.threads);
   }
 
+  std::vector<sim::GroupStats> validate_sampled(const Model& model) const {
+    return sim::evaluate_jobs(
+        params, validation_jobs, [&model] { return std::make_unique<SampledController>(model); },
+        config.threads);
+  }
+
   IterationStats iterate() {
     const auto start_time = std::chrono::steady_clock::now();
     ++iteration;
@@ -556,8 +725,14 @@ struct MappoTrainer::Impl {
     const auto W = static_cast<Index>(workers.size());
     const bool imitating = is_imitating();
     stats.imitation = imitating;
+    if (const std::size_t s = stage_of(iteration); s != stage) {
+      enter_stage(s);
+      best.restart(snapshot());  // The best model is the best on the new stage's jobs.
+    }
+    stats.stage = static_cast<int>(stage);
 
     for (auto& f : finished) f.clear();
+    std::fill(resets.begin(), resets.end(), 0);
     parallel_for(config.threads, W,
                  [&](Index w) { collect(static_cast<unsigned>(w), E * w / W, E * (w + 1) / W); });
     env_steps += E * T;
@@ -580,20 +755,23 @@ struct MappoTrainer::Impl {
       }
     }
     double count = 0.0;
-    for (int epoch = 0; epoch < config.ppo_epochs; ++epoch) {
+    const double kl_limit =
+        config.target_kl > 0.0 && !imitating ? config.target_kl : std::numeric_limits<double>::infinity();
+    bool stop = false;
+    for (int epoch = 0; epoch < config.ppo_epochs && !stop; ++epoch) {
       shuffle(g_chunks);
       shuffle(w_chunks);
       shuffle(c_chunks);
-      for (int m = 0; m < config.mini_batches; ++m) {
+      for (int m = 0; m < config.mini_batches && !stop; ++m) {
         UpdateStats g, w, c;
         // The three networks are independent: the welders' (4x the data) on one thread.
         parallel_for(config.threads, 2, [&](Index job) {
           if (job == 0) {
             w = update_actor(welder, welder_opt, obs_w, h_w, start_w, act_w, logp_w, true,
-                             part(w_chunks, m, config.mini_batches), imitating ? &teach_w : nullptr);
+                             part(w_chunks, m, config.mini_batches), imitating ? &teach_w : nullptr, kl_limit);
           } else {
             g = update_actor(gripper, gripper_opt, obs_g, h_g, start_g, act_g, logp_g, false,
-                             part(g_chunks, m, config.mini_batches), imitating ? &teach_g : nullptr);
+                             part(g_chunks, m, config.mini_batches), imitating ? &teach_g : nullptr, kl_limit);
             c = update_critic(part(c_chunks, m, config.mini_batches));
           }
         });
@@ -604,8 +782,15 @@ struct MappoTrainer::Impl {
         stats.grad_norm += 0.5 * (g.grad_norm + w.grad_norm);
         stats.value_loss += c.value_loss;
         count += 1.0;
+        if (g.skipped || w.skipped) {
+          stop = true;
+          stats.kl_stopped = true;
+        } else {
+          ++stats.updates;
+        }
       }
     }
+    stats.log_std = 0.5 * static_cast<double>(gripper.head().log_std()(0) + welder.head().log_std()(0));
     stats.policy_loss /= count;
     stats.entropy /= count;
     stats.approx_kl /= count;
@@ -620,11 +805,17 @@ struct MappoTrainer::Impl {
     sync_workers();
 
     detail::summarize_episodes(finished, stats);
+    for (const int r : resets) stats.resets += r;
     stats.env_steps = env_steps;
 
     best.after_iteration(
         iteration, finished_run(), config.eval_every, [this] { return snapshot(); },
         [this](const Model& m) { return validate(m); }, stats);
+    if (stats.evaluated && config.eval_sampled) {
+      const detail::ValidationScore v = detail::score(validate_sampled(snapshot()));
+      stats.eval_sampled_success_rate = v.success_rate;
+      stats.eval_sampled_makespan_over_lb = v.makespan_over_lb;
+    }
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
     stats.steps_per_second = static_cast<double>(E * T) / seconds;
@@ -688,6 +879,9 @@ const Model& MappoTrainer::best_model() const noexcept {
 }
 std::vector<sim::GroupStats> MappoTrainer::validate(const Model& model) const {
   return impl_->validate(model);
+}
+std::vector<sim::GroupStats> MappoTrainer::validate_sampled(const Model& model) const {
+  return impl_->validate_sampled(model);
 }
 
 }  // namespace hbeam::policy

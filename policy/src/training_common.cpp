@@ -40,6 +40,7 @@ void summarize_episodes(const std::vector<std::vector<EpisodeRecord>>& finished,
       makespan += ep.makespan;
       lb += ep.lb;
       successes += ep.success ? 1 : 0;
+      stats.truncated += ep.truncated ? 1 : 0;
       auto& g = per_group[ep.plates];
       g[0] += 1.0;
       g[1] += ep.reward;

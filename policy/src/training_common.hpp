@@ -71,6 +71,7 @@ struct EpisodeRecord {
   int makespan = 0;        ///< Makespan, or the step cap when it failed.
   int lb = 0;              ///< The job's lower bound.
   double reward = 0.0;     ///< Team return.
+  bool truncated = false;  ///< Cut by the training time limit.
 };
 
 /// A random training job of min_plates..max_plates plates from the environment's own stream.
@@ -122,6 +123,11 @@ class BestModel {
   [[nodiscard]] const Model& best() const noexcept { return best_; }
   /// Replaces the model kept (a run continued from a file).
   void reset(Model model) { best_ = std::move(model); }
+  /// Starts over on other validation jobs (a new curriculum stage): the next validation wins.
+  void restart(Model model) {
+    best_ = std::move(model);
+    best_score_ = std::numeric_limits<double>::infinity();
+  }
 
  private:
   Model best_;

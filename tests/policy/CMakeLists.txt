@@ -11,6 +11,7 @@ hbeam_add_test(test_policy
     test_actor_runtime.cpp
     test_trainer.cpp
     test_off_policy.cpp
+    test_learner.cpp
   LIBS hbeam::policy)
 
 # Separate binary: it replaces the global operator new and malloc to count allocations.
@@ -18,3 +19,6 @@ hbeam_add_test(test_policy_alloc SOURCES test_runtime_alloc.cpp LIBS hbeam::poli
 
 # The shipped models, read by the format-compatibility test.
 target_compile_definitions(test_policy PRIVATE HBEAM_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
+
+# The learning smoke test (issue #15): PPO on 1-plate jobs, about 25 s optimised; its own binary.
+hbeam_add_test(test_policy_learning SOURCES test_learning_smoke.cpp LIBS hbeam::policy)

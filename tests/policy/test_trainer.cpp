@@ -26,7 +26,8 @@ struct Gae {
 Gae gae(const std::vector<float>& r, const std::vector<float>& v, const std::vector<std::uint8_t>& done,
         const std::vector<float>& active, float bootstrap, float gamma, float lambda) {
   Gae out{std::vector<float>(r.size()), std::vector<float>(r.size())};
-  compute_gae(r, v, done, active, bootstrap, gamma, lambda, out.adv, out.ret);
+  const std::vector<float> no_cut(r.size(), 0.0f);  // done is 0 or 1 (StepEnd::kTerminal) here
+  compute_gae(r, v, done, no_cut, active, bootstrap, gamma, lambda, out.adv, out.ret);
   return out;
 }
 

@@ -39,6 +39,14 @@ struct IterationStats {
   double eval_success_rate = 0;       ///< Validation success rate.
   bool imitation = false;             ///< Whether this iteration cloned the teacher instead of PPO.
   double temperature = 0;             ///< MASAC: mean entropy temperature of the actors (else 0).
+  int truncated = 0;                  ///< Of the ended episodes, those cut by the training time limit.
+  int resets = 0;                     ///< PPO: environment resets, the staggered first cuts included.
+  int updates = 0;                    ///< PPO mini-batch updates taken (fewer when KL stopped them).
+  bool kl_stopped = false;            ///< Whether the approx-KL target stopped the epochs early.
+  double log_std = 0;                 ///< PPO: mean log std of the actors after the update.
+  int stage = 0;                      ///< PPO: 0-based curriculum stage of the iteration.
+  double eval_sampled_success_rate = -1;   ///< Validation success of the sampled policy (-1: not run).
+  double eval_sampled_makespan_over_lb = 0;  ///< Validation makespan over LB of the sampled policy.
   std::vector<GroupEpisodes> groups;  ///< The ended episodes per plate count.
 };
 
