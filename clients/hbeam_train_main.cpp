@@ -2,6 +2,7 @@
 // a CSV log of every iteration, a JSON note of the run and periodic checkpoints; --sweep runs the paper's
 // figure 10 grid.
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -35,7 +36,8 @@ constexpr const char* kUsage =
     "                   [--log FILE] [--envs N] [--threads T] [--lr X] [--critic-lr X] [--clip E]\n"
     "                   [--entropy X] [--epochs K] [--mini-batches M] [--hidden H] [--adam]\n"
     "                   [--eval-every K] [--eval-jobs N] [--checkpoint-every K] [--cell FILE]\n"
-    "                   [--init MODEL] [--imitate K]\n"
+    "                   [--init MODEL] [--imitate K] [--rmsprop] [--target-kl X] [--train-limit X]\n"
+    "                   [--curriculum A-B,C-D,...] [--log-std-init X]\n"
     "                   [--batch N] [--buffer N] [--warmup N] [--update-every N] [--tau X] [--gamma X]\n"
     "                   [--alpha X] [--reward-scale X] [--noise X] [--critic-hidden H] [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
@@ -49,6 +51,14 @@ constexpr const char* kUsage =
     "  --eval-jobs N   validation jobs per plate count; the best validated model is the one written\n"
     "  --imitate K     the first K iterations clone the lowest-first rule (DAgger: the rule drives a\n"
     "                  share of the steps falling from all to none) instead of PPO; PPO follows\n"
+    "  --rmsprop       RMSprop (the paper's option, with a 100-update lr warm-up) instead of Adam\n"
+    "  --target-kl X   an iteration's PPO epochs stop once a mini-batch's approx KL exceeds X\n"
+    "                  (default 0.02; 0: never)\n"
+    "  --train-limit X training episodes are cut, and bootstrapped, after X times their job's LB\n"
+    "                  steps (default 3; 0: only the cell's max_steps, a terminal failure)\n"
+    "  --curriculum A-B,C-D,...  plate ranges trained in turn, equal shares of --steps, in one run\n"
+    "                  (normaliser, optimiser and value statistics carry over); replaces --plates\n"
+    "  --log-std-init X  initial log std of the actions (default 0, std 1)\n"
     "  maddpg, masac (off-policy; --lr, --critic-lr, --hidden, --envs, --eval-* apply too):\n"
     "  --batch N       transitions per gradient update (default 256)\n"
     "  --buffer N      replay capacity in joint transitions (default 200000)\n"
@@ -144,6 +154,26 @@ Options parse(int argc, char** argv) {
       o.hidden = o.config.hidden;
     } else if (a == "--adam") {
       o.config.adam = true;
+    } else if (a == "--rmsprop") {
+      o.config.adam = false;
+    } else if (a == "--target-kl") {
+      o.config.target_kl = hbeam::cli::parse_number(value(), "--target-kl");
+    } else if (a == "--train-limit") {
+      o.config.train_step_limit_factor = hbeam::cli::parse_number(value(), "--train-limit");
+    } else if (a == "--log-std-init") {
+      o.config.log_std_init = hbeam::cli::parse_number(value(), "--log-std-init");
+    } else if (a == "--curriculum") {
+      const std::string text = value();
+      o.config.curriculum.clear();
+      for (std::size_t at = 0; at <= text.size();) {
+        const std::size_t comma = std::min(text.find(',', at), text.size());
+        const auto range =
+            hbeam::cli::parse_plates(text.substr(at, comma - at), "--curriculum", hbeam::sim::kMaxPlates);
+        o.config.curriculum.push_back({range.min, range.max});
+        at = comma + 1;
+      }
+      o.config.min_plates = o.config.curriculum.back().min_plates;
+      o.config.max_plates = o.config.curriculum.back().max_plates;
     } else if (a == "--eval-every") {
       o.config.eval_every = static_cast<int>(hbeam::cli::parse_whole(value(), "--eval-every", 0, 1'000'000));
     } else if (a == "--eval-jobs") {
