@@ -296,9 +296,11 @@ void print_last_job(const json& lj) {
               str(field(lj, "plates")).c_str(), str(field(lj, "controller")).c_str());
   std::printf("  makespan   %6.0f steps (%.1f s of cell time)\n", makespan, lj.value("makespan_s", 0.0));
   if (lb > 0) std::printf("  LB         %6.0f steps, makespan/LB %.3f\n", lb, makespan / lb);
-  if (predicted > 0)
+  if (predicted > 0 && lj.contains("predicted_error_pct") && lj["predicted_error_pct"].is_number())
     std::printf("  predicted  %6.0f steps, actual %+.2f%% from predicted\n", predicted,
-                lj.value("predicted_error_pct", 0.0));
+                lj["predicted_error_pct"].get<double>());
+  else
+    std::printf("  predicted  none (the job started without a prediction)\n");
 }
 
 void print_status(const json& s) {

@@ -344,6 +344,7 @@ void Cell::on_event(const CycleEvent& event) {
   // expected by a given step (else a prediction made before this event would call the cell late).
   if (event.kind != CycleEvent::Kind::kJobDone) {
     j.next_event_predicted = -1;
+    j.tag_at_event = controllers_.last_tag();
     j.lookahead_due = true;
   }
   switch (event.kind) {
@@ -494,9 +495,9 @@ void Cell::finish_job(bool success) {
   const std::string status = success ? "done" : "failed";
   if (auto ec = record_.finish_job(j.id, status, j.step))
     spdlog::error("job {}: cannot record its end: {}", j.id, ec.message());
-  const double dev = j.predicted_steps > 0
-                         ? 100.0 * (static_cast<double>(j.step) - j.predicted_steps) / j.predicted_steps
-                         : 0.0;
+  // A job started without a prediction (the worker did not answer in time) has no error to show.
+  const bool predicted = j.predicted_steps > 0;
+  const double dev = predicted ? 100.0 * (static_cast<double>(j.step) - j.predicted_steps) / j.predicted_steps : 0.0;
   // The record's makespan counts downtime and restarts too; report the same figure.
   int makespan = j.step;
   json truth = json::object();
@@ -512,13 +513,13 @@ void Cell::finish_job(bool success) {
                {"makespan_s", makespan * config_.cell.dt},
                {"lb_steps", j.lb_steps},
                {"predicted_steps", j.predicted_steps},
-               {"predicted_error_pct", dev},
+               {"predicted_error_pct", predicted ? json(dev) : json(nullptr)},
                {"plates", j.job.size()},
                {"controller", controllers_.name()}};
   last_job_.update(truth);
   (void)record_.add_event(j.id, "job." + status, -1, last_job_.dump());
-  spdlog::info("job {} {}: makespan {} steps (LB {}, predicted {}, {:+.2f}%)", j.id, status, j.step, j.lb_steps,
-               j.predicted_steps, dev);
+  spdlog::info("job {} {}: makespan {} steps (LB {}, {})", j.id, status, j.step, j.lb_steps,
+               predicted ? fmt::format("predicted {}, {:+.2f}%", j.predicted_steps, dev) : std::string("no prediction"));
   json ev = last_job_;
   ev["event"] = "job." + status;
   if (success) ++jobs_completed_;
@@ -536,7 +537,7 @@ void Cell::request_lookahead(bool at_start) {
 }
 
 void Cell::on_lookahead(const LookaheadResult& r) {
-  if (!job_ || !controllers_.is_current(r.tag) || stopping_) return;  // a newer request, or the job is gone
+  if (!job_ || stopping_ || !controllers_.take(r.tag)) return;  // the job or its controller is gone, or a newer one was taken
   if (!job_->cycle) {
     if (!r.first.success && controllers_.can_fall_back())
       fall_back(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout");
@@ -546,8 +547,9 @@ void Cell::on_lookahead(const LookaheadResult& r) {
   ActiveJob& j = *job_;
   j.eta_makespan_steps = r.first.makespan_steps;
   // The earliest plate event expected since the last one stands: a later lookahead from a plan that
-  // stood still expects it later again, and would hide the stall from supervise().
-  if (r.first.next_event_step >= 0 &&
+  // stood still expects it later again, and would hide the stall from supervise(). One asked for
+  // before the last event may expect that very event: its verdict holds, its next event does not.
+  if (r.tag > j.tag_at_event && r.first.next_event_step >= 0 &&
       (j.next_event_predicted < 0 || r.first.next_event_step < j.next_event_predicted))
     j.next_event_predicted = r.first.next_event_step;
   if (!r.first.success && controllers_.can_fall_back()) {

@@ -59,6 +59,7 @@ std::string ControllerSelector::fall_back(const std::string& reason) {
   fallback_reason_ = reason;
   std::string from = active_->name();
   active_ = make(Kind::kPlanner);
+  epoch_first_tag_ = tag_ + 1;  // the primary's predictions no longer apply
   return from;
 }
 
@@ -66,18 +67,26 @@ void ControllerSelector::restore_primary() {
   if (!on_fallback_) return;
   on_fallback_ = false;
   active_ = make(primary_);
+  epoch_first_tag_ = tag_ + 1;
 }
 
 std::uint64_t ControllerSelector::submit_lookahead(const sim::Job& job, const sim::CellState& state, bool at_start) {
   ++lookaheads_;
   LookaheadRequest rq;
   rq.tag = ++tag_;
+  if (at_start) epoch_first_tag_ = tag_;  // a job (or a job resumed from the record) starts here
   rq.job = job;
   rq.state = state;
   rq.primary = !on_fallback_;
   rq.planner_if_failed = at_start;
   if (lookahead_) lookahead_->submit(std::move(rq));
   return tag_;
+}
+
+bool ControllerSelector::take(std::uint64_t tag) noexcept {
+  if (tag < epoch_first_tag_ || tag <= taken_tag_ || tag > tag_) return false;
+  taken_tag_ = tag;
+  return true;
 }
 
 }  // namespace hbeam::daemon

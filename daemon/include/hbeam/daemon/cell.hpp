@@ -135,6 +135,7 @@ class Cell {
     int predicted_steps = 0;                // at start
     int eta_makespan_steps = 0;             // latest lookahead
     int next_event_predicted = -1;          // plan step the latest lookahead expects a plate event by
+    std::uint64_t tag_at_event = 0;         // the newest lookahead asked for before the last plate event
     int last_event_step = 0;                // job step of the last confirmed plate event
     int lost_steps = 0;                     // consecutive steps a station matched no plan state
     bool resync = false;                    // re-base the plan on the stations at the next step

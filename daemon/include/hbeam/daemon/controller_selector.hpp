@@ -56,8 +56,12 @@ class ControllerSelector {
   /// Predicts the rest of job from state on the worker, with the controller deciding now (and, when
   /// at_start, with the planner too should that one fail); returns the request's tag.
   std::uint64_t submit_lookahead(const sim::Job& job, const sim::CellState& state, bool at_start);
-  /// True when tag is the newest request's (older answers are stale).
-  [[nodiscard]] bool is_current(std::uint64_t tag) const noexcept { return tag == tag_; }
+  /// True when tag's answer still applies (asked for this job under the controller deciding now, and
+  /// newer than any answer taken); marks it taken. On a slow PC a rollout can outlast the requests
+  /// after it: its answer is older but still the only one there is.
+  [[nodiscard]] bool take(std::uint64_t tag) noexcept;
+  /// The newest request's tag (0 before any).
+  [[nodiscard]] std::uint64_t last_tag() const noexcept { return tag_; }
   /// Joins the worker; no result is delivered after.
   void stop();
 
@@ -71,6 +75,8 @@ class ControllerSelector {
   std::string fallback_reason_;
   std::unique_ptr<LookaheadWorker> lookahead_;
   std::uint64_t tag_ = 0;
+  std::uint64_t epoch_first_tag_ = 1;  // the first request under this job and controller
+  std::uint64_t taken_tag_ = 0;        // the newest answer taken
   std::uint64_t fallbacks_ = 0;
   std::uint64_t lookaheads_ = 0;
 };
