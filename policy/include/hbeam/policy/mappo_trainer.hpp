@@ -45,7 +45,7 @@ struct TrainerConfig {
   double final_lr_fraction = 0.1;  ///< Learning rates decay linearly to this fraction.
   bool adam = true;                ///< Adam (bias-corrected); false: RMSprop, the paper's option.
   int rmsprop_warmup = 100;        ///< RMSprop's lr rises linearly over this many updates (0: none).
-  double target_kl = 0.02;         ///< An actor's epochs stop once a mini-batch's approx KL exceeds this (0: never).
+  double target_kl = 0.02;         ///< Epochs stop once an actor's mini-batch approx KL exceeds this (0: never).
   bool value_norm = true;          ///< Normalise value targets (ValueNorm).
   int hidden = 64;                 ///< Width of every hidden layer and the GRU.
   double log_std_init = 0.0;       ///< Initial log std of the actions (std 1, as the reference).
