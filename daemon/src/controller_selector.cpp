@@ -34,12 +34,20 @@ ControllerSelector::ControllerSelector(boost::asio::any_io_executor ex, const Da
   }
   active_ = make(primary_);
   if (primary_ != Kind::kModel) spdlog::info("controller: {}", active_->name());
-  lookahead_ = std::make_unique<LookaheadWorker>(ex, config.cell, make(primary_), std::move(on_result));
+  // Two workers: the start prediction, which the job waits for, must not queue behind a rollout of
+  // the last job, nor starve at nice 19 on a busy PC (the job would start without one).
+  start_lookahead_ = std::make_unique<LookaheadWorker>(ex, config.cell, make(primary_), on_result,
+                                                       LookaheadWorker::Priority::kNormal);
+  lookahead_ = std::make_unique<LookaheadWorker>(ex, config.cell, make(primary_), std::move(on_result),
+                                                 LookaheadWorker::Priority::kBackground);
 }
 
 ControllerSelector::~ControllerSelector() { stop(); }
 
-void ControllerSelector::stop() { lookahead_.reset(); }  // joins the worker before the model goes
+void ControllerSelector::stop() {  // joins the workers before the model goes
+  start_lookahead_.reset();
+  lookahead_.reset();
+}
 
 std::unique_ptr<sim::Controller> ControllerSelector::make(Kind kind) const {
   switch (kind) {
@@ -79,7 +87,7 @@ std::uint64_t ControllerSelector::submit_lookahead(const sim::Job& job, const si
   rq.state = state;
   rq.primary = !on_fallback_;
   rq.planner_if_failed = at_start;
-  if (lookahead_) lookahead_->submit(std::move(rq));
+  if (auto& worker = at_start ? start_lookahead_ : lookahead_) worker->submit(std::move(rq));
   return tag_;
 }
 

@@ -38,12 +38,13 @@ Prediction predict_rest(const sim::CellParams& params, const sim::Job& job, cons
 }
 
 LookaheadWorker::LookaheadWorker(boost::asio::any_io_executor executor, const sim::CellParams& params,
-                                 std::unique_ptr<sim::Controller> primary, Handler handler)
+                                 std::unique_ptr<sim::Controller> primary, Handler handler, Priority priority)
     : executor_(std::move(executor)),
       params_(params),
       handler_(std::move(handler)),
       primary_(std::move(primary)),
       planner_(std::make_unique<sim::Planner>()),
+      priority_(priority),
       alive_(std::make_shared<std::atomic<bool>>(true)) {
   thread_ = std::thread([this] { run(); });
 }
@@ -72,9 +73,10 @@ std::uint64_t LookaheadWorker::completed() const noexcept {
 }
 
 void LookaheadWorker::run() {
-  // A rollout is background work: at nice 19 it seldom preempts the control loop on its core and
-  // still runs under load. Not being allowed to is no error: it runs as before.
-  (void)setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 19);
+  // A background rollout at nice 19 seldom preempts the control loop on its core and still runs on
+  // an idle one; under a busy PC it may take many steps (its answer still counts when it comes). Not
+  // being allowed to is no error: it runs as before.
+  if (priority_ == Priority::kBackground) (void)setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 19);
   for (;;) {
     LookaheadRequest request;
     {

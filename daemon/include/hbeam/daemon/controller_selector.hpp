@@ -1,7 +1,7 @@
 #pragma once
 /// @file Which scheduler decides the cell: the one the configuration asks for (fixed, lowest-first,
 /// planner or a learned model file), the planner as the fallback when it stalls or the lookahead
-/// predicts it fails, and the lookahead worker that predicts with the same kind of controller.
+/// predicts it fails, and the lookahead workers that predict with the same kind of controller.
 ///
 /// Lifecycle: configured (constructor: the model is loaded and validated; one that cannot be used
 /// leaves the planner in charge, with the reason) -> primary <-> fallback (fall_back() during a job,
@@ -73,7 +73,8 @@ class ControllerSelector {
   std::unique_ptr<sim::Controller> active_;
   bool on_fallback_ = false;
   std::string fallback_reason_;
-  std::unique_ptr<LookaheadWorker> lookahead_;
+  std::unique_ptr<LookaheadWorker> start_lookahead_;  // the start predictions, at normal priority
+  std::unique_ptr<LookaheadWorker> lookahead_;        // the running job's, in the background
   std::uint64_t tag_ = 0;
   std::uint64_t epoch_first_tag_ = 1;  // the first request under this job and controller
   std::uint64_t taken_tag_ = 0;        // the newest answer taken

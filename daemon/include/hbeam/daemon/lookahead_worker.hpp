@@ -56,9 +56,14 @@ class LookaheadWorker {
  public:
   /// Receives results on the executor.
   using Handler = std::function<void(const LookaheadResult&)>;
+  /// How the worker's thread competes for the CPU.
+  enum class Priority {
+    kNormal,      ///< a job waits for the answer (the start prediction): as urgent as the loop
+    kBackground,  ///< the cell runs meanwhile: nice 19, seldom preempting the control loop
+  };
   /// A worker for params predicting with its own instance of the cell's controller (primary).
   LookaheadWorker(boost::asio::any_io_executor executor, const sim::CellParams& params,
-                  std::unique_ptr<sim::Controller> primary, Handler handler);
+                  std::unique_ptr<sim::Controller> primary, Handler handler, Priority priority);
   ~LookaheadWorker();
   LookaheadWorker(const LookaheadWorker&) = delete;
   LookaheadWorker& operator=(const LookaheadWorker&) = delete;
@@ -81,6 +86,7 @@ class LookaheadWorker {
   std::optional<LookaheadRequest> next_;
   bool stop_ = false;
   std::uint64_t completed_ = 0;
+  Priority priority_;
   std::shared_ptr<std::atomic<bool>> alive_;  // results posted after destruction are dropped
   std::thread thread_;
 };
