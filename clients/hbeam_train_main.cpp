@@ -65,7 +65,7 @@ constexpr const char* kUsage =
     "  --warmup N      first N steps take uniform random actions, no update (default 10000)\n"
     "  --update-every N  environment steps per gradient update (default 32)\n"
     "  --tau X         target soft-update rate (default 0.005)\n"
-    "  --gamma X       discount (default 0.99 off-policy, 0.995 rmappo/mappo)\n"
+    "  --gamma X       discount, at most the reward's shaping gamma (default: that gamma, 0.995)\n"
     "  --alpha X       MASAC initial temperature, tuned automatically after (default 0.1)\n"
     "  --reward-scale X  reward multiplier for the critic (default 0.1)\n"
     "  --noise X       MADDPG exploration noise std (default 0.1)\n"
@@ -458,6 +458,15 @@ int main(int argc, char** argv) {
       o.off.validate();
     }
     const auto params = o.cell ? hbeam::sim::CellParams::from_file(*o.cell) : hbeam::sim::CellParams{};
+    // The reward's shaping is potential-based for its own gamma: a learner that discounts less still
+    // cannot gain by stalling, one that discounts less steeply can (the reward check shows both).
+    if (!o.gamma) {
+      o.config.gamma = params.reward.gamma;
+      o.off.gamma = params.reward.gamma;
+    } else if (*o.gamma > params.reward.gamma) {
+      fail("--gamma " + std::to_string(*o.gamma) + " is above the reward's shaping gamma " +
+           std::to_string(params.reward.gamma) + " (reward.gamma in the cell file): stalling could pay");
+    }
     if (o.sweep) return run_sweep(o, params);
     const std::string out = o.out.value_or("models/" + o.algo + ".hbm");
     const std::string log_path = o.log.value_or(out + ".csv");

@@ -123,5 +123,26 @@ TEST(ReportProgram, BadArgumentsExit2NamingTheProblem) {
   EXPECT_FALSE(fs::exists(dir.path() / "results.md"));
 }
 
+TEST(TrainProgram, BadArgumentsExit2NamingTheProblem) {
+  testing::TempDir dir;
+  const std::string out = (dir.path() / "m.hbm").string();
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{"--gamma", "0.999"}, "--gamma"},  // above the reward's shaping gamma: stalling could pay
+      {{"--gamma", "x"}, "--gamma"},
+      {{"--algo", "dqn"}, "--algo"},
+      {{"--frobnicate"}, "--frobnicate"},
+      {{"--check-reward", "--jobs", "0"}, "--jobs"},
+  };
+  for (const auto& [args, named] : cases) {
+    std::vector<std::string> words = {HBEAM_TRAIN_PATH};
+    if (args.front() != "--check-reward") words.insert(words.end(), {"--out", out});
+    words.insert(words.end(), args.begin(), args.end());
+    const ProcessRun r = run(dir, words, 30);
+    EXPECT_EQ(r.exit_code, 2) << shell_join(words) << "\n" << r.output;
+    EXPECT_NE(r.output.find(named), std::string::npos) << shell_join(words) << "\n" << r.output;
+  }
+  EXPECT_FALSE(fs::exists(out));
+}
+
 }  // namespace
 }  // namespace hbeam::report
