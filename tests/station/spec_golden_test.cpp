@@ -525,10 +525,24 @@ TEST(ProtocolSpec, StationTimeHasStepResolution) {
 TEST(ProtocolSpec, TelemetryAtRatesNotDividingTenHzKeepsItsMeanRate) {
   asio::io_context server_io;
   StationConfig config = StationConfig::defaults(p::StationRole::kGripper, 0);
-  config.time_scale = 5.0;  // a step every 20 ms; 3 Hz is an event every 66.7 ms
-  StationServer server(server_io, config, StationServer::Options{});
+  // Real time: a step every 100 ms, an event every 333 ms. Faster scales leave a sanitizer build too
+  // little slack (a stall of 4 periods re-bases a timer, and the two timers differ in period).
+  config.time_scale = 1.0;
+  StationServer::Options options;
+  options.read_timeout = 30s;  // the client only listens for the 10 s of events
+  StationServer server(server_io, config, options);
   server.start();
   std::thread server_thread([&] { server_io.run(); });
+  struct Joiner {  // an ASSERT's early return still stops and joins the server's thread
+    StationServer& server;
+    asio::io_context& io;
+    std::thread& thread;
+    ~Joiner() {
+      server.stop();
+      io.stop();
+      if (thread.joinable()) thread.join();
+    }
+  } joiner{server, server_io, server_thread};
   {
     BlockingStationClient c;
     ASSERT_FALSE(c.connect(server.local_endpoint(), kTimeout));
@@ -548,9 +562,6 @@ TEST(ProtocolSpec, TelemetryAtRatesNotDividingTenHzKeepsItsMeanRate) {
     EXPECT_NEAR(span_s, 10.0, 0.45);
     ASSERT_FALSE(c.call(p::SubscribeTelemetryRequest{0}, sub, kTimeout));
   }
-  server.stop();
-  server_io.stop();
-  server_thread.join();
 }
 
 TEST(ProtocolSpec, TelemetrySequenceRestartsOnlyWhenTheRateChanges) {
