@@ -53,7 +53,7 @@ enum class ExceptionCode : std::uint8_t {
 ///   any --(fault)--> FAULT --(reset fault)--> SAFE
 ///
 /// - INIT: after power-on. Reads (identify, read state, heartbeat, subscribe) and stop are allowed.
-///   Only a transition to SAFE leaves it; INIT is never re-entered.
+///   Set SAFE leaves it, and so does a fault (to FAULT); INIT is never re-entered.
 /// - SAFE: outputs held (base stopped, a teach program paused where it is); reads allowed.
 /// - OPERATIONAL: motion allowed (move base, run program). Watchdog expiry or a SAFE request stops
 ///   the base and drops to SAFE; a paused program resumes on the next OPERATIONAL.
