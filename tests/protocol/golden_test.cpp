@@ -14,27 +14,13 @@
 
 #include "hbeam/protocol/frame.hpp"
 #include "hbeam/protocol/messages.hpp"
+#include "hex_bytes.hpp"
 
 namespace hbeam::protocol {
 namespace {
 
-std::vector<std::uint8_t> hex(const std::string& s) {
-  std::vector<std::uint8_t> out;
-  std::istringstream in(s);
-  std::string byte;
-  while (in >> byte) out.push_back(static_cast<std::uint8_t>(std::stoul(byte, nullptr, 16)));
-  return out;
-}
-
-std::string to_hex(std::span<const std::uint8_t> b) {
-  static constexpr char kDigits[] = "0123456789abcdef";
-  std::string s;
-  for (const std::uint8_t x : b) {
-    s += kDigits[x >> 4];
-    s += kDigits[x & 0xF];
-  }
-  return s;
-}
+using golden::hex;
+using golden::to_hex;
 
 // Every run of hex bytes in the README: each fenced block or `inline span` that holds only hex
 // byte pairs and whitespace, with the whitespace removed.

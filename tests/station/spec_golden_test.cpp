@@ -28,6 +28,7 @@
 #include "hbeam/station/request_dispatcher.hpp"
 #include "hbeam/station/station_client.hpp"
 #include "hbeam/station/station_server.hpp"
+#include "../protocol/hex_bytes.hpp"
 
 namespace hbeam::station {
 namespace {
@@ -39,25 +40,10 @@ using namespace std::chrono_literals;
 
 constexpr auto kTimeout = 5s;
 
-std::vector<std::uint8_t> hex(const std::string& s) {
-  std::vector<std::uint8_t> out;
-  std::istringstream in(s);
-  std::string byte;
-  while (in >> byte) out.push_back(static_cast<std::uint8_t>(std::stoul(byte, nullptr, 16)));
-  return out;
-}
+using protocol::golden::hex;
 
 // Spaced lower-case hex, as the README writes frames, so that a mismatch reads like the spec.
-std::string to_hex(std::span<const std::uint8_t> b) {
-  static constexpr char kDigits[] = "0123456789abcdef";
-  std::string s;
-  for (const std::uint8_t x : b) {
-    if (!s.empty()) s += ' ';
-    s += kDigits[x >> 4];
-    s += kDigits[x & 0xF];
-  }
-  return s;
-}
+std::string to_hex(std::span<const std::uint8_t> b) { return protocol::golden::to_hex(b, " "); }
 
 std::string readme_text() {
   std::ifstream f(HBEAM_PROTOCOL_README);
