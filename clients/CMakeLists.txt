@@ -1,6 +1,6 @@
 # Client programs: each uses the modules' public headers only.
 add_executable(hbeam-eval hbeam_eval_main.cpp)
-target_link_libraries(hbeam-eval PRIVATE hbeam::policy hbeam::sim hbeam::options)
+target_link_libraries(hbeam-eval PRIVATE hbeam::policy_runtime hbeam::sim hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)

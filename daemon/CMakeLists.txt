@@ -30,7 +30,7 @@ hbeam_add_module(daemon
     src/twin_server.cpp
     src/prometheus.cpp
     src/web_server.cpp
-  PUBLIC_DEPS hbeam::sim hbeam::policy hbeam::station nlohmann_json::nlohmann_json Boost::headers
+  PUBLIC_DEPS hbeam::sim hbeam::policy_runtime hbeam::station nlohmann_json::nlohmann_json Boost::headers
               Threads::Threads
   PRIVATE_DEPS SQLite::SQLite3 PkgConfig::LIBSYSTEMD spdlog::spdlog)
 
