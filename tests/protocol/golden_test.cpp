@@ -22,36 +22,8 @@ namespace {
 using golden::hex;
 using golden::to_hex;
 
-// Every run of hex bytes in the README: each fenced block or `inline span` that holds only hex
-// byte pairs and whitespace, with the whitespace removed.
-std::vector<std::string> readme_hex_runs() {
-  std::ifstream f(HBEAM_PROTOCOL_README);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  const std::string text = ss.str();
-  std::vector<std::string> runs;
-  auto consider = [&](const std::string& chunk) {
-    std::string compact;
-    for (const char c : chunk) {
-      if (std::isspace(static_cast<unsigned char>(c))) continue;
-      if (!std::isxdigit(static_cast<unsigned char>(c))) return;
-      compact += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    }
-    if (compact.size() >= 8 && compact.size() % 2 == 0) runs.push_back(compact);
-  };
-  std::size_t pos = 0;
-  while ((pos = text.find('`', pos)) != std::string::npos) {
-    const bool fence = text.compare(pos, 3, "```") == 0;
-    const std::size_t open_len = fence ? 3 : 1;
-    std::size_t begin = pos + open_len;
-    if (fence) begin = text.find('\n', begin) + 1;  // skip the info string
-    const std::size_t end = text.find(fence ? "```" : "`", begin);
-    if (end == std::string::npos) break;
-    consider(text.substr(begin, end - begin));
-    pos = end + open_len;
-  }
-  return runs;
-}
+// Every run of hex bytes in the README (golden::hex_runs).
+std::vector<std::string> readme_hex_runs() { return golden::hex_runs(golden::read_text(HBEAM_PROTOCOL_README)); }
 
 bool in_readme(std::span<const std::uint8_t> frame) {
   const std::string want = to_hex(frame);

@@ -45,38 +45,16 @@ using protocol::golden::hex;
 // Spaced lower-case hex, as the README writes frames, so that a mismatch reads like the spec.
 std::string to_hex(std::span<const std::uint8_t> b) { return protocol::golden::to_hex(b, " "); }
 
-std::string readme_text() {
-  std::ifstream f(HBEAM_PROTOCOL_README);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+std::string readme_text() { return protocol::golden::read_text(HBEAM_PROTOCOL_README); }
 
 // True if the README holds these bytes as one `inline span` or fenced block of hex pairs.
 bool in_readme(const std::string& spaced_hex) {
   std::string want;
   for (const char c : spaced_hex) {
-    if (!std::isspace(static_cast<unsigned char>(c))) want += c;
+    if (!std::isspace(static_cast<unsigned char>(c))) want += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   }
-  const std::string text = readme_text();
-  std::size_t pos = 0;
-  while ((pos = text.find('`', pos)) != std::string::npos) {
-    const bool fence = text.compare(pos, 3, "```") == 0;
-    const std::size_t open_len = fence ? 3 : 1;
-    std::size_t begin = pos + open_len;
-    if (fence) begin = text.find('\n', begin) + 1;  // skip the info string
-    const std::size_t end = text.find(fence ? "```" : "`", begin);
-    if (end == std::string::npos) break;
-    std::string compact;
-    bool only_hex = true;
-    for (const char c : text.substr(begin, end - begin)) {
-      if (std::isspace(static_cast<unsigned char>(c))) continue;
-      if (!std::isxdigit(static_cast<unsigned char>(c))) only_hex = false;
-      compact += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    }
-    if (only_hex && compact == want) return true;
-    pos = end + open_len;
-  }
+  for (const std::string& run : protocol::golden::hex_runs(readme_text()))
+    if (run == want) return true;
   return false;
 }
 
