@@ -62,7 +62,7 @@ class ControllerSelector {
   [[nodiscard]] bool take(std::uint64_t tag) noexcept;
   /// The newest request's tag (0 before any).
   [[nodiscard]] std::uint64_t last_tag() const noexcept { return tag_; }
-  /// Joins the worker; no result is delivered after.
+  /// Joins the workers; no result is delivered after.
   void stop();
 
  private:
