@@ -431,6 +431,9 @@ TEST(StatusAccess, ReserveLaneServesOnlyEstopAndStatusWhenFull) {
     ASSERT_TRUE(r);
     EXPECT_NE(error_of(r).find("too many status clients"), std::string::npos) << r->dump();
   }
+  // A refusal is counted when the server forgets the connection, just after its reply is written.
+  const auto counted = Clock::now() + 10s;
+  while (h.counters().reserve_refused < 2 && Clock::now() < counted) std::this_thread::sleep_for(10ms);
   const auto c = h.counters();
   EXPECT_EQ(c.reserve_served, 2U);
   EXPECT_GE(c.reserve_refused, 2U);
