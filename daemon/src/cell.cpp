@@ -18,9 +18,6 @@ namespace {
 
 constexpr std::size_t kLatencyRing = 2048;
 constexpr int kLookaheadEverySteps = 50;  // 5 s of cell time
-constexpr int kLostLimit = 20;            // steps a station may follow no plan state (2 s of cell time)
-constexpr int kStallMargin = 50;          // steps past the lookahead's next plate event
-constexpr int kStallLimit = 400;          // steps without a plate event, whatever was predicted
 constexpr std::chrono::milliseconds kPlanningLimit{2000};  // wall time for the start prediction
 constexpr std::chrono::seconds kCheckpointEvery{1};        // wall time between progress checkpoints
 
@@ -118,7 +115,7 @@ void Cell::start() {
     j.start.plates = plates;
     j.start.plates_done = j.plates_done;
     j.plates = plates;
-    j.last_event_step = j.step;
+    j.progress.begin(j.step, -1);
     // A restart never moves a robot by itself: the job waits, paused, for an operator's resume.
     if (auto ec = record_.note_restart(j.id, j.step))
       spdlog::error("job {}: cannot record the restart: {}", j.id, ec.message());
@@ -279,6 +276,10 @@ void Cell::advance_job() {
   const sim::CellParams& params = config_.cell;
   if (!j.cycle) {
     stepped_last_tick_ = false;
+    if (!config_.lookahead) {
+      begin_plan(Prediction{});  // configured without predictions: the plan starts at once
+      return;
+    }
     // Waiting for the start prediction; a worker that does not answer in time does not hold the job.
     if (Clock::now() - j.planning_since > kPlanningLimit) {
       spdlog::warn("job {}: no start prediction within {} ms; starting without one", j.id, kPlanningLimit.count());
@@ -337,14 +338,8 @@ void Cell::advance_job() {
 
 void Cell::on_event(const CycleEvent& event) {
   ActiveJob& j = *job_;
-  j.last_event_step = j.step;
-  j.held_at_event = held_steps_;
-  j.waits_at_event = plan_waits_;
-  // The lookahead's next event may be this one: until a fresh prediction is in, no event is
-  // expected by a given step (else a prediction made before this event would call the cell late).
   if (event.kind != CycleEvent::Kind::kJobDone) {
-    j.next_event_predicted = -1;
-    j.tag_at_event = controllers_.last_tag();
+    j.progress.on_plate_event(j.step, controllers_.last_tag());
     j.lookahead_due = true;
   }
   switch (event.kind) {
@@ -387,53 +382,51 @@ void Cell::on_event(const CycleEvent& event) {
 
 void Cell::supervise(const CycleStep& r) {
   ActiveJob& j = *job_;
+  const Supervision v = j.progress.observe(j.step, r, j.cycle->plan_step(), j.cycle->resync_travel_steps());
+  using Verdict = Supervision::Verdict;
+  if (v.verdict == Verdict::kOnPace) return;
+  const sim::CellState& s = j.cycle->state();
+  if (v.verdict == Verdict::kStalled) {
+    const std::string why = v.stall_reason();
+    // What the plan did meanwhile, for whoever reads the log: held for a trailing station, or waiting.
+    spdlog::warn("job {}: stalled at plan step {} (gripper {}, coop plate {}, welder {}): {} held and {} waiting "
+                 "steps since the last plate event",
+                 j.id, s.step, to_string_phase(s.gripper_phase), s.coop_plate, s.coop_welder, v.held, v.waiting);
+    if (controllers_.can_fall_back()) {
+      fall_back(why);
+      j.progress.restart_count(j.step);
+      request_lookahead(false);
+      return;
+    }
+    latch_fault("stall", why + " with the " + controllers_.name());
+    return;
+  }
   // A station that follows none of the plan's recent states: its command was lost or refused, or it
   // cannot move as planned. The plan waits for it a while, then the cell stops, naming it.
-  if (r.lost_agent >= 0) {
-    stepped_last_tick_ = false;  // the plan waits: the stations' clock is counted afresh after
-    const auto a = static_cast<std::size_t>(r.lost_agent);
-    const sim::CellState& s = j.cycle->state();
-    const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
-    const auto& live = bank_.live();
-    auto describe = [&] {
-      return config_.stations[a].name + ": planned y " + std::to_string(s.y[a]) + " " +
-             std::string(p::to_string(expected.first)) + " step " + std::to_string(expected.second) + ", read y " +
-             std::to_string(live[a].base_y) + " target " + std::to_string(live[a].target_y) + " " +
-             std::string(p::to_string(live[a].program)) + " step " + std::to_string(live[a].program_step);
-    };
-    if (j.lost_steps++ == 0) spdlog::info("job {}: the plan waits at plan step {} for {}", j.id, s.step, describe());
-    // Twice in a row: re-base the plan on what the stations do (once per wait; then the fault).
-    if (j.lost_steps == 2) {
+  stepped_last_tick_ = false;  // the plan waits: the stations' clock is counted afresh after
+  const auto a = static_cast<std::size_t>(r.lost_agent);
+  const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
+  const auto& live = bank_.live();
+  auto describe = [&] {
+    return config_.stations[a].name + ": planned y " + std::to_string(s.y[a]) + " " +
+           std::string(p::to_string(expected.first)) + " step " + std::to_string(expected.second) + ", read y " +
+           std::to_string(live[a].base_y) + " target " + std::to_string(live[a].target_y) + " " +
+           std::string(p::to_string(live[a].program)) + " step " + std::to_string(live[a].program_step);
+  };
+  switch (v.verdict) {
+    case Verdict::kWaitBegins:
+      spdlog::info("job {}: the plan waits at plan step {} for {}", j.id, s.step, describe());
+      break;
+    case Verdict::kResync:  // twice in a row: re-base the plan on what the stations do
       j.resync = true;
       ++resyncs_;
-    }
-    if (j.lost_steps > kLostLimit + j.cycle->resync_travel_steps())
-      latch_fault("not_following", "the plan waited " + std::to_string(j.lost_steps) + " steps for " + describe());
-    return;
+      break;
+    case Verdict::kNotFollowing:
+      latch_fault("not_following", "the plan waited " + std::to_string(v.lost_steps) + " steps for " + describe());
+      break;
+    default:
+      break;
   }
-  j.lost_steps = 0;
-  // No silent stall: no plate started or done well past when the lookahead expected one.
-  const int since = j.step - j.last_event_step;
-  const bool late = j.next_event_predicted >= 0 && j.cycle->plan_step() > j.next_event_predicted + kStallMargin;
-  if (!late && since <= kStallLimit) return;
-  const std::string why = "no plate started or done for " + std::to_string(since) + " steps" +
-                          (late ? " (the lookahead expected one by plan step " +
-                                      std::to_string(j.next_event_predicted) + ")"
-                                : "");
-  // What the plan did meanwhile, for whoever reads the log: held for a trailing station, or waiting.
-  const sim::CellState& plan = j.cycle->state();
-  spdlog::warn("job {}: stalled at plan step {} (gripper {}, coop plate {}, welder {}): {} held and {} waiting "
-               "steps since the last plate event",
-               j.id, plan.step, to_string_phase(plan.gripper_phase), plan.coop_plate, plan.coop_welder,
-               held_steps_ - j.held_at_event, plan_waits_ - j.waits_at_event);
-  if (controllers_.can_fall_back()) {
-    fall_back(why);
-    j.last_event_step = j.step;
-    j.next_event_predicted = -1;
-    request_lookahead(false);
-    return;
-  }
-  latch_fault("stall", why + " with the " + controllers_.name());
 }
 
 void Cell::fall_back(const std::string& reason) {
@@ -531,7 +524,7 @@ void Cell::finish_job(bool success) {
 }
 
 void Cell::request_lookahead(bool at_start) {
-  if (!job_) return;
+  if (!job_ || !config_.lookahead) return;
   (void)controllers_.submit_lookahead(job_->job, at_start || !job_->cycle ? job_->start : job_->cycle->state(),
                                       at_start);
 }
@@ -546,12 +539,8 @@ void Cell::on_lookahead(const LookaheadResult& r) {
   }
   ActiveJob& j = *job_;
   j.eta_makespan_steps = r.first.makespan_steps;
-  // The earliest plate event expected since the last one stands: a later lookahead from a plan that
-  // stood still expects it later again, and would hide the stall from supervise(). One asked for
-  // before the last event may expect that very event: its verdict holds, its next event does not.
-  if (r.tag > j.tag_at_event && r.first.next_event_step >= 0 &&
-      (j.next_event_predicted < 0 || r.first.next_event_step < j.next_event_predicted))
-    j.next_event_predicted = r.first.next_event_step;
+  // Its verdict holds even when asked before the last plate event; its next event then does not.
+  j.progress.on_prediction(r.tag, r.first.next_event_step);
   if (!r.first.success && controllers_.can_fall_back()) {
     fall_back(std::string(r.first.collision ? "lookahead predicts a collision" : "lookahead predicts a timeout") +
               " at plan step " + std::to_string(j.cycle->plan_step()));
@@ -563,7 +552,7 @@ void Cell::begin_plan(const Prediction& prediction) {
   ActiveJob& j = *job_;
   j.predicted_steps = prediction.makespan_steps;
   j.eta_makespan_steps = prediction.makespan_steps;
-  j.next_event_predicted = prediction.next_event_step;
+  j.progress.begin(j.step, prediction.next_event_step);
   if (auto ec = record_.set_predicted_steps(j.id, j.predicted_steps))
     spdlog::error("job {}: cannot record its prediction: {}", j.id, ec.message());
   try {
@@ -577,8 +566,11 @@ void Cell::begin_plan(const Prediction& prediction) {
   // (a job started the moment the last ended would otherwise count from that job's base).
   stepped_last_tick_ = false;
   clock_base_counts_ = false;
-  spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
-               j.lb_steps);
+  if (j.predicted_steps > 0)
+    spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
+                 j.lb_steps);
+  else
+    spdlog::info("job {}: started without a prediction with the {} (LB {})", j.id, controllers_.name(), j.lb_steps);
   emit({{"event", "job.plan"}, {"job", j.id}, {"predicted_steps", j.predicted_steps},
         {"controller", controllers_.name()}});
 }
@@ -650,8 +642,8 @@ CommandReply Cell::resume() {
       job_->planning_since = Clock::now();
       request_lookahead(true);
     }
-    job_->lost_steps = 0;
-    job_->last_event_step = job_->step;
+    // The pause is not a stall: counted afresh, the plan (which stood still) expecting what it did.
+    job_->progress.begin(job_->step, job_->progress.next_event_expected());
     (void)record_.add_event(job_->id, "job.resume", -1, "");
     emit({{"event", "job.resume"}, {"job", job_->id}});
   }

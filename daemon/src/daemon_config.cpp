@@ -142,6 +142,8 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
       c.model = get_string(v, k);
     } else if (k == "controller") {
       apply_controller(c, get_string(v, k));
+    } else if (k == "lookahead") {
+      c.lookahead = get_bool(v, k);
     } else if (k == "bind") {
       c.bind = get_string(v, k);
     } else if (k == "status_port") {
@@ -263,6 +265,7 @@ json DaemonConfig::to_json() const {
           {"emulate", emulate},
           {"time_scale", time_scale},
           {"model", model},
+          {"lookahead", lookahead},
           {"bind", bind},
           {"status_port", status_port},
           {"twin_port", twin_port},

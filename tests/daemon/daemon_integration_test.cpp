@@ -11,6 +11,7 @@
 #include <optional>
 #include <thread>
 
+#include "hbeam/daemon/progress_supervisor.hpp"
 #include "hbeam/sim/cell_rules.hpp"
 #include "hbeam/sim/job_generator.hpp"
 #include "running_daemon.hpp"
@@ -205,6 +206,46 @@ TEST(DaemonIntegration, AModelThatWouldNotFinishIsHandedToThePlannerWithTheReaso
   const auto ev = query(cfg.db, "SELECT detail FROM events WHERE kind='controller.fallback'");
   ASSERT_EQ(ev.size(), 1U);
   EXPECT_NE(ev[0][0].find("lookahead predicts a timeout"), std::string::npos) << ev[0][0];
+}
+
+TEST(DaemonIntegration, ACellThatMakesNoProgressIsHandedToThePlannerByThePaceSupervision) {
+  // Without the lookahead (configured off) nothing predicts that the PPO-only model parks G by the
+  // plates: the pace supervision alone must see that no plate starts or ends, hand the job to the
+  // planner within its limit, show why in status and the record, and the planner finishes the job.
+  TempDir dir;
+  DaemonConfig cfg = test_config(dir);
+  cfg.model = std::string(HBEAM_MODELS_DIR) + "/rmappo_ppo.hbm";
+  cfg.lookahead = false;
+  RunningDaemon d(cfg);
+  LineClient c;
+  ASSERT_TRUE(c.connect(d->status_port()));
+  auto r = test::request_when_ready(c, {{"cmd", "job.start"}, {"count", 4}, {"seed", 3}, {"token", d->token()}}, 20s);
+  ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << (r ? r->dump() : "no reply");
+  EXPECT_EQ((*r)["result"]["controller"], "rmappo");
+  auto s = wait_status(
+      c, [](const json& x) { return x.contains("controller_fallback") || idle_with_done_job(x); }, 30s);
+  ASSERT_TRUE(s);
+  ASSERT_TRUE(s->contains("controller_fallback")) << "no fallback shown: " << s->dump();
+  EXPECT_EQ((*s)["controller"], "planner");
+  const std::string reason = (*s)["controller_fallback"].get<std::string>();
+  EXPECT_NE(reason.find("no plate started or done for"), std::string::npos) << reason;
+  ASSERT_TRUE((*s)["job"].is_object());
+  EXPECT_EQ((*s)["job"]["predicted_steps"], 0) << "nothing predicted with the lookahead off";
+  // Handed over within the limit (the job step status shows is a tick or two after).
+  EXPECT_LE((*s)["job"]["step"].get<int>(), ProgressSupervisor::kStallLimit + 10) << s->dump();
+  s = wait_status(c, idle_with_done_job, 90s);
+  ASSERT_TRUE(s && idle_with_done_job(*s)) << (s ? s->dump() : "");
+  EXPECT_EQ((*s)["last_job"]["status"], "done");
+  EXPECT_EQ((*s)["last_job"]["controller"], "planner");
+  EXPECT_TRUE((*s)["last_job"]["predicted_error_pct"].is_null());
+  EXPECT_EQ(d.stop(), 0);
+  const auto ev = query(cfg.db, "SELECT detail FROM events WHERE kind='controller.fallback'");
+  ASSERT_EQ(ev.size(), 1U);
+  EXPECT_NE(ev[0][0].find("no plate started or done for 401 steps"), std::string::npos) << ev[0][0];
+  EXPECT_NE(ev[0][0].find("\"from\":\"rmappo\""), std::string::npos) << ev[0][0];
+  const auto plates = query(cfg.db, "SELECT COUNT(*) FROM plates WHERE status='done'");
+  ASSERT_EQ(plates.size(), 1U);
+  EXPECT_EQ(plates[0][0], "4");
 }
 
 TEST(DaemonIntegration, AJobStartedTheMomentTheLastEndsCountsOnlyItsOwnSteps) {

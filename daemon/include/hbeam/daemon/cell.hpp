@@ -22,6 +22,7 @@
 #include "hbeam/daemon/latency_ring.hpp"
 #include "hbeam/daemon/lookahead_worker.hpp"
 #include "hbeam/daemon/production_cycle.hpp"
+#include "hbeam/daemon/progress_supervisor.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/prometheus.hpp"
 #include "hbeam/daemon/safety_guard.hpp"
@@ -134,14 +135,9 @@ class Cell {
     int lb_steps = 0;
     int predicted_steps = 0;                // at start
     int eta_makespan_steps = 0;             // latest lookahead
-    int next_event_predicted = -1;          // plan step the latest lookahead expects a plate event by
-    std::uint64_t tag_at_event = 0;         // the newest lookahead asked for before the last plate event
-    int last_event_step = 0;                // job step of the last confirmed plate event
-    int lost_steps = 0;                     // consecutive steps a station matched no plan state
+    ProgressSupervisor progress;            // the pace checks: a lost station, a stall
     bool resync = false;                    // re-base the plan on the stations at the next step
     bool lookahead_due = false;             // a plate event: a fresh lookahead once the step is sent
-    std::uint64_t held_at_event = 0;        // the cell's held and waiting step counts at the last plate
-    std::uint64_t waits_at_event = 0;       // event (the stall log says what the plan did since)
     std::chrono::steady_clock::time_point planning_since{};
     std::chrono::steady_clock::time_point checkpointed_at{};
     std::uint64_t generation = 0;

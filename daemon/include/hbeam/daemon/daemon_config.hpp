@@ -41,6 +41,9 @@ struct DaemonConfig {
   /// Scheduler: "fixed", "lowest-first", "planner", or "model" (the model file); empty: the model when
   /// one is given, else the planner.
   std::string controller;
+  /// Predict each job in the embedded environment (its ETA, a predicted collision or timeout handing
+  /// it to the planner). Off, for a PC too slow for it: no prediction; the pace supervision still runs.
+  bool lookahead = true;
   std::string bind = "127.0.0.1";       ///< address of the status, twin and web servers
   std::uint16_t status_port = 7400;     ///< status/control JSON lines; 0 = ephemeral
   std::uint16_t twin_port = 7401;       ///< twin stream; 0 = ephemeral
