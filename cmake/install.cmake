@@ -41,7 +41,7 @@ endif()
 # The browser twin's page (hbeamd serves it; the installed hbeamd.json names this folder).
 install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/web/ DESTINATION ${CMAKE_INSTALL_DATADIR}/hbeam/web COMPONENT runtime
         FILES_MATCHING PATTERN "*.html" PATTERN "*.js" PATTERN "*.css" PATTERN "*.svg" PATTERN "*.png")
-install(FILES README.md docs/service.md DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime OPTIONAL)
+install(FILES README.md docs/service.md systemd/hbeamd-realtime.conf DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime OPTIONAL)
 
 # CPack: one Debian package with the runtime dependencies of the binaries.
 set(CPACK_GENERATOR DEB)

@@ -20,6 +20,7 @@ hbeam_add_module(daemon
     src/line_framer.cpp
     src/lookahead_worker.cpp
     src/production_cycle.cpp
+    src/realtime.cpp
     src/progress_supervisor.cpp
     src/production_record.cpp
     src/record_reader.cpp

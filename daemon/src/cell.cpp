@@ -820,6 +820,7 @@ json Cell::metrics() const {
   json faults = json::object();
   for (const auto& [code, n] : faults_by_kind_) faults[code] = n;
   return {{"loop_steps", loop_steps_},
+          {"loop_realtime_priority", loop_priority_},
           {"overruns", overruns_},
           {"late_periods", late_periods_},
           {"transit_holds", transit_holds_},

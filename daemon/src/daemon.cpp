@@ -10,6 +10,7 @@
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/daemon/control_protocol.hpp"
 #include "hbeam/daemon/emulated_stations.hpp"
+#include "hbeam/daemon/realtime.hpp"
 #include "hbeam/daemon/health_check.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/record_reader.hpp"
@@ -234,6 +235,8 @@ int Daemon::run() {
   if (station_io_) {
     for (auto& s : stations_) s->start();
     station_thread_ = std::thread([this] {
+      // The emulated stations stand in for machines with real-time controllers of their own.
+      if (config_.realtime_priority > 0) (void)enter_realtime(config_.realtime_priority);
       auto guard = asio::make_work_guard(*station_io_);
       station_io_->run();
     });
@@ -248,6 +251,17 @@ int Daemon::run() {
   sd_notifyf(0, "READY=1\nSTATUS=status port %u, twin port %u, web port %u", static_cast<unsigned>(status_port_),
              static_cast<unsigned>(twin_port_), static_cast<unsigned>(web_port_));
   if (stop_requested_) asio::post(io_, [this] { shutdown(); });
+  // This thread runs the control loop. Threads started before keep their own policy; the workers
+  // leave one they would inherit (realtime.hpp).
+  if (config_.realtime_priority > 0) {
+    if (auto ec = enter_realtime(config_.realtime_priority))
+      spdlog::warn("realtime_priority {}: the control loop cannot run SCHED_FIFO ({}); it runs at normal priority "
+                   "(grant CAP_SYS_NICE or LimitRTPRIO, docs/service.md)",
+                   config_.realtime_priority, ec.message());
+    else
+      spdlog::info("control loop: SCHED_FIFO priority {}", config_.realtime_priority);
+  }
+  cell_->note_loop_priority(realtime_priority());
   io_.run();
   if (station_io_) {
     for (auto& s : stations_) s->stop();

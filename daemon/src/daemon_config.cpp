@@ -1,5 +1,7 @@
 #include "hbeam/daemon/daemon_config.hpp"
 
+#include "hbeam/daemon/realtime.hpp"
+
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -144,6 +146,8 @@ DaemonConfig DaemonConfig::from_json(const json& j) {
       apply_controller(c, get_string(v, k));
     } else if (k == "lookahead") {
       c.lookahead = get_bool(v, k);
+    } else if (k == "realtime_priority") {
+      c.realtime_priority = get_number<int>(v, k);
     } else if (k == "bind") {
       c.bind = get_string(v, k);
     } else if (k == "status_port") {
@@ -236,6 +240,8 @@ void DaemonConfig::validate() const {
     if (!emulate && s.port == 0) throw ConfigError("stations." + s.name + ".port: 0 needs --emulate");
     if (s.id == protocol::kAnyStation) throw ConfigError("stations." + s.name + ".id: 255 is reserved");
   }
+  if (realtime_priority < 0 || realtime_priority > kMaxRealtimePriority)
+    throw ConfigError("realtime_priority: must be 0 (off) or 1.." + std::to_string(kMaxRealtimePriority));
   if (backoff_min > backoff_max) throw ConfigError("backoff_min_ms: larger than backoff_max_ms");
   if (max_line < 256) throw ConfigError("max_line: must be at least 256");
   if (max_clients == 0) throw ConfigError("max_clients: must be at least 1");
@@ -266,6 +272,7 @@ json DaemonConfig::to_json() const {
           {"time_scale", time_scale},
           {"model", model},
           {"lookahead", lookahead},
+          {"realtime_priority", realtime_priority},
           {"bind", bind},
           {"status_port", status_port},
           {"twin_port", twin_port},
@@ -298,7 +305,7 @@ const char* usage() noexcept {
   return "usage: hbeamd [--config FILE] [--emulate] [--time-scale K] [--model FILE] [--bind ADDR]\n"
          "              [--controller fixed|lowest-first|planner|MODEL_FILE]\n"
          "              [--status-port P] [--twin-port P] [--web-port P] [--web-root DIR] [--telemetry-hz HZ]\n"
-         "              [--db FILE] [--token-file FILE]\n"
+         "              [--db FILE] [--token-file FILE] [--realtime-priority N]\n"
          "  --config FILE      JSON configuration (flags override it)\n"
          "  --emulate          run the five stations in-process on loopback\n"
          "  --time-scale K     station seconds per wall second, (0, 1000]\n"
@@ -312,7 +319,8 @@ const char* usage() noexcept {
          "  --web-root DIR     the page's files (default: installed share/hbeam/web, else the source tree's)\n"
          "  --telemetry-hz HZ  twin telemetry rate in cell (scaled) time, (0, 1000], default 50\n"
          "  --db FILE          SQLite production record\n"
-         "  --token-file FILE  control token (created 0600 when missing)\n";
+         "  --token-file FILE  control token (created 0600 when missing)\n"
+         "  --realtime-priority N  run the control loop SCHED_FIFO at N (1..49; 0 = off, the default)\n";
 }
 
 CommandLine parse_command_line(int argc, const char* const* argv) {
@@ -356,6 +364,8 @@ CommandLine parse_command_line(int argc, const char* const* argv) {
       cl.config.web_root = std::string(value);
     } else if (flag == "--telemetry-hz") {
       cl.config.telemetry_hz = parse_flag_number<double>(flag, value);
+    } else if (flag == "--realtime-priority") {
+      cl.config.realtime_priority = parse_flag_number<int>(flag, value);
     } else if (flag == "--db") {
       cl.config.db = std::string(value);
     } else if (flag == "--token-file") {

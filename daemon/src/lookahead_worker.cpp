@@ -1,5 +1,7 @@
 #include "hbeam/daemon/lookahead_worker.hpp"
 
+#include "hbeam/daemon/realtime.hpp"
+
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -76,6 +78,7 @@ void LookaheadWorker::run() {
   // A background rollout at nice 19 seldom preempts the control loop on its core and still runs on
   // an idle one; under a busy PC it may take many steps (its answer still counts when it comes). Not
   // being allowed to is no error: it runs as before.
+  leave_realtime();  // started by a real-time control thread: a rollout must never starve it
   if (priority_ == Priority::kBackground) (void)setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 19);
   for (;;) {
     LookaheadRequest request;

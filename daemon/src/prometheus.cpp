@@ -255,6 +255,10 @@ std::string render_metrics(const MetricsSnapshot& s) {
       w.sample("hbeam_cell_mode", {{"mode", m}}, s.mode == m ? 1.0 : 0.0);
   }
   counter_from(w, c, "loop_steps", "hbeam_control_steps_total", "Control steps run (all five stations read).");
+  if (c.is_object() && c.contains("loop_realtime_priority") && c["loop_realtime_priority"].is_number()) {
+    w.family("hbeam_control_realtime_priority", Type::kGauge, "SCHED_FIFO priority of the control loop, 0 when none.");
+    w.sample("hbeam_control_realtime_priority", {}, c["loop_realtime_priority"].get<double>());
+  }
   counter_from(w, c, "overruns", "hbeam_control_overruns_total", "Control ticks skipped because a step was still in flight.");
   counter_from(w, c, "late_periods", "hbeam_control_late_periods_total", "Control periods lost because a tick started late.");
   counter_from(w, c, "transit_holds", "hbeam_transit_holds_total", "Moves held for a step by the transit envelope check.");

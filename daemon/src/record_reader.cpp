@@ -1,5 +1,7 @@
 #include "hbeam/daemon/record_reader.hpp"
 
+#include "hbeam/daemon/realtime.hpp"
+
 #include <sqlite3.h>
 #include <sys/resource.h>
 #include <unistd.h>
@@ -187,6 +189,7 @@ RecordReader::RecordReader(std::string path)
   work_.emplace(asio::make_work_guard(worker_io_));
   worker_ = std::thread([this] {
     // Per-thread nice on Linux; failing to lower our own priority is harmless.
+    leave_realtime();
     (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), 10);
     worker_io_.run();
   });

@@ -90,12 +90,12 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
     };
     double yp = next(p, p_free, p_range);
     double yo = next(o, o_free, o_range);
-    if (separation(yp, yo) >= d) continue;
+    bool fixed = separation(yp, yo) >= d;
     // The mate gives way if it can; else it backs off as far as it can and p holds back.
     const double reach_p = snap_reach(params, job, state, gripper, p, yp, dir);
-    bool fixed = false;
     for (double candidate :
          {reach_p + dir * params.safe_separation, reach_p + dir * (params.safe_separation + slack)}) {
+      if (fixed) break;
       if (reachable(o, o_free, o_range, candidate) && separation(yp, candidate) >= d) {
         yo = candidate;
         fixed = true;
@@ -113,6 +113,29 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
           break;
         }
       }
+    }
+    // The mates' stations step on their own clocks: within the step either may have arrived while
+    // the other has not moved yet. So a welder closing in on its mate keeps d_safe from where the
+    // mate is now as well (the transit envelope SafetyGuard checks on the live cell): one that
+    // pushes its mate aside follows it a step behind, never in lockstep at d_safe.
+    const double y_p = state.y[p];
+    const double y_o = state.y[o];
+    if (dir * (yp - y_p) > 0.0) {
+      const double limit = y_o - dir * params.safe_separation;
+      yp = dir > 0.0 ? std::max(y_p, std::min(yp, limit)) : std::min(y_p, std::max(yp, limit));
+    }
+    if (dir * (yo - y_o) < 0.0) {
+      const double limit = y_p + dir * params.safe_separation;
+      yo = dir > 0.0 ? std::min(y_o, std::max(yo, limit)) : std::max(y_o, std::min(yo, limit));
+    }
+    auto envelope = [&] {
+      return std::min({separation(yp, yo), separation(yp, y_o), separation(y_p, yo)});
+    };
+    if (envelope() < d) {
+      // A snap on arrival brings them nearer than the positions: the one closing in holds.
+      if (dir * (yp - y_p) > 0.0) yp = y_p;
+      if (dir * (yo - y_o) < 0.0) yo = y_o;
+      if (envelope() < d) fixed = false;
     }
     if (p_free) actions[p] = (yp - state.y[p]) / step;
     if (o_free) actions[o] = (yo - state.y[o]) / step;

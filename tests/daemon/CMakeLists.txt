@@ -20,6 +20,7 @@ hbeam_add_test(test_daemon
     safety_guard_test.cpp
     step_phase_test.cpp
     controller_selector_test.cpp
+    live_sweep_test.cpp
     progress_supervisor_test.cpp
   LIBS hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)

@@ -69,6 +69,27 @@ TEST(DaemonConfig, JsonKeysAndErrorsNamingThem) {
             std::string::npos);
 }
 
+TEST(DaemonConfig, LookaheadAndRealtimePriorityKeysAndFlag) {
+  const DaemonConfig d;
+  EXPECT_TRUE(d.lookahead);
+  EXPECT_EQ(d.realtime_priority, 0) << "real-time scheduling is asked for, never assumed";
+  const auto c = DaemonConfig::from_json(json::parse(R"({"lookahead": false, "realtime_priority": 20})"));
+  EXPECT_FALSE(c.lookahead);
+  EXPECT_EQ(c.realtime_priority, 20);
+  c.validate();
+  EXPECT_EQ(parse({"--realtime-priority", "49"}).config.realtime_priority, 49);
+  for (const char* bad : {R"({"realtime_priority": 50})", R"({"realtime_priority": -1})"}) {
+    const std::string e = error_of([bad] { DaemonConfig::from_json(json::parse(bad)).validate(); });
+    EXPECT_NE(e.find("realtime_priority"), std::string::npos) << bad << ": " << e;
+  }
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"realtime_priority": 2.5})")); })
+                .find("realtime_priority"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)DaemonConfig::from_json(json::parse(R"({"lookahead": 1})")); }).find("lookahead"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { (void)parse({"--realtime-priority", "99"}); }).find("realtime_priority"), std::string::npos);
+}
+
 TEST(DaemonConfig, FlagsOverrideTheFileWhateverTheOrder) {
   test::TempDir dir;
   const std::string file = dir.file("hbeamd.json");

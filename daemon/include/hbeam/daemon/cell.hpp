@@ -85,6 +85,8 @@ class Cell {
   [[nodiscard]] nlohmann::json status() const;
   /// Counters of the loop and the links (with frames sent, received and rejected by reason), faults by kind.
   [[nodiscard]] nlohmann::json metrics() const;
+  /// The control thread's SCHED_FIFO priority (0: none), for metrics.
+  void note_loop_priority(int priority) noexcept { loop_priority_ = priority; }
   /// The newest jobs of the record.
   [[nodiscard]] nlohmann::json history(int limit);
 
@@ -197,6 +199,7 @@ class Cell {
 
   // Metrics.
   std::uint64_t loop_steps_ = 0;
+  int loop_priority_ = 0;  // SCHED_FIFO priority of the control thread, 0 when none
   std::uint64_t overruns_ = 0;
   std::uint64_t late_periods_ = 0;  // whole step periods lost because a tick started late
   std::uint64_t transit_holds_ = 0;

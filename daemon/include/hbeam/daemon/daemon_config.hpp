@@ -44,6 +44,10 @@ struct DaemonConfig {
   /// Predict each job in the embedded environment (its ETA, a predicted collision or timeout handing
   /// it to the planner). Off, for a PC too slow for it: no prediction; the pace supervision still runs.
   bool lookahead = true;
+  /// SCHED_FIFO priority of the control loop's thread (and of the emulated stations'), 1..49; 0 (the
+  /// default) runs it like any other. Needs CAP_SYS_NICE or an RLIMIT_RTPRIO that allows it
+  /// (docs/service.md); refused by the kernel, the loop runs at normal priority and the log says so.
+  int realtime_priority = 0;
   std::string bind = "127.0.0.1";       ///< address of the status, twin and web servers
   std::uint16_t status_port = 7400;     ///< status/control JSON lines; 0 = ephemeral
   std::uint16_t twin_port = 7401;       ///< twin stream; 0 = ephemeral

@@ -40,8 +40,9 @@ namespace hbeam::sim {
 [[nodiscard]] double action_towards(const CellParams& params, std::size_t agent, double y,
                                     double target) noexcept;
 
-/// Adjusts welder actions so that no track's separation falls under d_safe after the step, counting
-/// the snap to a pending plate a welder may make on arrival. On each side the welder named in
+/// Adjusts welder actions so that no track's separation falls under d_safe over the step (from where
+/// each mate is to where the other goes, and after it), counting the snap to a pending plate a welder
+/// may make on arrival. On each side the welder named in
 /// priority[side] keeps its motion where it can; its mate gives way. Returns false if a side could not
 /// be made safe (only possible when it is unsafe already).
 bool keep_track_separation(const CellParams& params, const Job& job, const CellState& state, Actions& actions,
