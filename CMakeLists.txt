@@ -1,8 +1,9 @@
 cmake_minimum_required(VERSION 3.25)
 project(hbeam-cell VERSION 0.1.0 LANGUAGES CXX)
 
-# Release by default: the trainer and the benchmarks are meaningless in Debug.
-if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+# Release by default: the trainer and the benchmarks are meaningless in Debug. A parent project's
+# build type is its own business.
+if(PROJECT_IS_TOP_LEVEL AND NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
@@ -13,18 +14,18 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(HBEAM_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
-option(HBEAM_BUILD_TESTS "Build the GoogleTest suite" ON)
-option(HBEAM_BUILD_BENCHMARKS "Build the benchmark programs" ON)
-option(HBEAM_BUILD_FUZZERS "Build the libFuzzer harnesses (needs clang)" OFF)
+# Tests and benchmarks are on when hbeam-cell is built for itself, off when a station driver's project
+# includes it (add_subdirectory, FetchContent): it then needs none of their packages.
+option(HBEAM_BUILD_TESTS "Build the GoogleTest suite" ${PROJECT_IS_TOP_LEVEL})
+option(HBEAM_BUILD_BENCHMARKS "Build the benchmark programs" ${PROJECT_IS_TOP_LEVEL})
+option(HBEAM_BUILD_FUZZERS "Build the libFuzzer harnesses (needs clang; off unless asked for)" OFF)
+option(HBEAM_INSTALL "Generate the install rules, the hbeam package config and CPack" ${PROJECT_IS_TOP_LEVEL})
 option(HBEAM_AVX2 "Build for x86-64-v3 (AVX2 and FMA), which Eigen uses for the networks" ON)
 set(HBEAM_SANITIZE "" CACHE STRING "Sanitizers to build with: empty, address;undefined, or thread")
 
+include(GNUInstallDirs)  # the modules' install include dir; cmake/install.cmake's destinations
 include(cmake/HbeamOptions.cmake)
-
-find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-find_package(nlohmann_json 3.11 REQUIRED)
-find_package(spdlog REQUIRED)
-find_package(Threads REQUIRED)
+include(cmake/HbeamDependencies.cmake)
 
 # Dependencies run one way: protocol and sim stand alone, policy uses sim, station uses protocol,
 # daemon uses all, clients use public headers only (docs/architecture.md).
@@ -36,8 +37,9 @@ endforeach()
 
 if(HBEAM_BUILD_TESTS)
   enable_testing()
-  find_package(GTest REQUIRED)
   include(GoogleTest)
   add_subdirectory(tests)
 endif()
-include(cmake/install.cmake)
+if(HBEAM_INSTALL)
+  include(cmake/install.cmake)
+endif()

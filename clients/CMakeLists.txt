@@ -3,7 +3,6 @@ add_executable(hbeam-eval hbeam_eval_main.cpp)
 target_link_libraries(hbeam-eval PRIVATE hbeam::policy_runtime hbeam::sim hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
-  find_package(benchmark REQUIRED)
   add_executable(hbeam-bench-sim bench/sim_benchmark.cpp)
   target_link_libraries(hbeam-bench-sim PRIVATE hbeam::sim benchmark::benchmark hbeam::options)
 endif()
@@ -15,8 +14,7 @@ add_executable(hbeam-station hbeam_station_main.cpp)
 target_link_libraries(hbeam-station PRIVATE hbeam::station spdlog::spdlog hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
-  find_package(PkgConfig REQUIRED)
-  pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus)
+  # libmodbus (cmake/HbeamDependencies.cmake) is bench_rtt's anchor.
   add_executable(hbeam-bench hbeam_bench_main.cpp bench_rtt.cpp bench_tick.cpp)
   target_compile_definitions(hbeam-bench PRIVATE HBEAM_BENCH_NO_MAIN)
   target_link_libraries(hbeam-bench PRIVATE hbeam::policy hbeam::station spdlog::spdlog PkgConfig::LIBMODBUS

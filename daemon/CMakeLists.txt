@@ -1,9 +1,6 @@
 # hbeamd: the master-station daemon. Station links, control loop, safety, production record, status
-# server. Uses every module below it; the top-level CMake does not find Boost, SQLite or libsystemd.
-find_package(Boost 1.81 REQUIRED)
-find_package(SQLite3 REQUIRED)
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+# server. Uses every module below it; Boost, SQLite and libsystemd are found in
+# cmake/HbeamDependencies.cmake with the rest.
 
 hbeam_add_module(daemon
   SOURCES

@@ -1,5 +1,4 @@
 # The client programs run as processes against an in-process test daemon.
-find_package(SQLite3 REQUIRED)
 
 hbeam_add_test(test_clients
   SOURCES

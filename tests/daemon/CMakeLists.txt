@@ -1,5 +1,3 @@
-find_package(SQLite3 REQUIRED)
-
 hbeam_add_test(test_daemon
   SOURCES
     daemon_config_test.cpp
