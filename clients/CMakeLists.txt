@@ -27,13 +27,15 @@ if(HBEAM_BUILD_BENCHMARKS)
   target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
 endif()
 
-# hbeamctl: the operator's JSON-lines client of hbeamd (Asio from the station headers, no daemon internals).
+# hbeamctl: the operator's JSON-lines client of hbeamd (Asio through the shim target, no station library,
+# no daemon internals).
 add_executable(hbeamctl hbeamctl_main.cpp)
-target_link_libraries(hbeamctl PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)
+target_link_libraries(hbeamctl PRIVATE hbeam::asio nlohmann_json::nlohmann_json hbeam::options)
 
-# hbeam-twin: the digital-twin client of hbeamd's twin stream (Asio from the station headers, no daemon internals).
+# hbeam-twin: the digital-twin client of hbeamd's twin stream (Asio through the shim target, no station
+# library, no daemon internals).
 add_executable(hbeam-twin hbeam_twin_main.cpp)
-target_link_libraries(hbeam-twin PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)
+target_link_libraries(hbeam-twin PRIVATE hbeam::asio nlohmann_json::nlohmann_json hbeam::options)
 
 # hbeam-report: the paper's comparison (docs/results.md and its gnuplot plots); its pure pieces are a
 # small library that tests/clients checks directly.
