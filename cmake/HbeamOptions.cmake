@@ -1,5 +1,6 @@
 # One interface target carries the project's warnings and sanitizers; every module links it
-# privately, so the flags never leak to consumers of an installed library.
+# privately and only in the build tree ($<BUILD_INTERFACE:...>), so the flags never leak to consumers
+# of an installed library and the target is not part of the exported package.
 add_library(hbeam_options INTERFACE)
 add_library(hbeam::options ALIAS hbeam_options)
 
@@ -40,13 +41,18 @@ if(HBEAM_BUILD_FUZZERS AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   target_link_options(hbeam_options INTERFACE -fsanitize=address,undefined)
 endif()
 
-# A module library: sources under src/, public headers under include/hbeam/<module>/.
+# A module library: sources under src/, public headers under include/hbeam/<module>/. Its exported
+# name (cmake/install.cmake) is hbeam::<name>, the same as its alias here.
 function(hbeam_add_module name)
   cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
   add_library(hbeam_${name} STATIC ${ARG_SOURCES})
   add_library(hbeam::${name} ALIAS hbeam_${name})
+  set_target_properties(hbeam_${name} PROPERTIES EXPORT_NAME ${name})
   target_include_directories(hbeam_${name} PUBLIC
     $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-    $<INSTALL_INTERFACE:include>)
-  target_link_libraries(hbeam_${name} PUBLIC ${ARG_PUBLIC_DEPS} PRIVATE hbeam::options ${ARG_PRIVATE_DEPS})
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  # The public headers are C++20 (std::span, defaulted comparisons): a consumer compiles them as such.
+  target_compile_features(hbeam_${name} PUBLIC cxx_std_20)
+  target_link_libraries(hbeam_${name} PUBLIC ${ARG_PUBLIC_DEPS}
+                                      PRIVATE $<BUILD_INTERFACE:hbeam::options> ${ARG_PRIVATE_DEPS})
 endfunction()

@@ -1,7 +1,12 @@
-# Installation and packaging: `cmake --install BUILD [--prefix P]` and `cpack` (a .deb named hbeam-cell).
-# Binaries go to bin, the systemd unit to lib/systemd/system, the default config to /etc/hbeam and the
-# shipped models to share/hbeam/models, the web page to share/hbeam/web. Included from the top-level CMakeLists.txt.
-include(GNUInstallDirs)
+# Installation and packaging: `cmake --install BUILD [--prefix P] [--component runtime|dev]` and `cpack`
+# (two .debs: hbeam-cell and hbeam-cell-dev). Included from the top-level CMakeLists.txt (HBEAM_INSTALL).
+#
+# runtime (hbeam-cell): binaries go to bin, the systemd unit to lib/systemd/system, the default config to
+# /etc/hbeam and the shipped models to share/hbeam/models, the web page to share/hbeam/web.
+# dev (hbeam-cell-dev): the library for station drivers, `find_package(hbeam)`: hbeam::protocol,
+# hbeam::station and the Asio shim hbeam::asio, their headers under include/hbeam, the static libraries
+# and the package config in lib/cmake/hbeam.
+include(CMakePackageConfigHelpers)
 
 set(hbeam_install_programs hbeamd hbeamctl hbeam-twin hbeam-eval hbeam-station hbeam-train)
 foreach(program IN LISTS hbeam_install_programs)
@@ -43,8 +48,28 @@ install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/web/ DESTINATION ${CMAKE_INSTALL_D
         FILES_MATCHING PATTERN "*.html" PATTERN "*.js" PATTERN "*.css" PATTERN "*.svg" PATTERN "*.png")
 install(FILES README.md docs/service.md DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime OPTIONAL)
 
-# CPack: one Debian package with the runtime dependencies of the binaries.
+# The library for station drivers (dev). hbeam::options stays out: the modules link it only in the
+# build tree (cmake/HbeamOptions.cmake).
+set(hbeam_cmake_dir ${CMAKE_INSTALL_LIBDIR}/cmake/hbeam)
+install(TARGETS hbeam_protocol hbeam_station hbeam_asio EXPORT hbeamTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev)
+install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/protocol/include/ ${CMAKE_CURRENT_SOURCE_DIR}/station/include/
+                  ${CMAKE_CURRENT_SOURCE_DIR}/station/asio/include/
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT dev FILES_MATCHING PATTERN "*.hpp")
+install(EXPORT hbeamTargets NAMESPACE hbeam:: DESTINATION ${hbeam_cmake_dir} COMPONENT dev)
+configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/hbeamConfig.cmake.in
+                              ${CMAKE_CURRENT_BINARY_DIR}/hbeamConfig.cmake INSTALL_DESTINATION ${hbeam_cmake_dir})
+# 0.x.y accepts requests for 0.x only: until 1.0 a minor version may change the API.
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/hbeamConfigVersion.cmake
+                                 VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/hbeamConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/hbeamConfigVersion.cmake
+        DESTINATION ${hbeam_cmake_dir} COMPONENT dev)
+
+# CPack: one Debian package per component. hbeam-cell (runtime) carries the runtime dependencies of
+# the binaries; hbeam-cell-dev (dev) the packages its headers and static libraries need.
 set(CPACK_GENERATOR DEB)
+set(CPACK_DEB_COMPONENT_INSTALL ON)
+set(CPACK_COMPONENTS_ALL runtime dev)
 set(CPACK_PACKAGE_NAME hbeam-cell)
 set(CPACK_PACKAGE_VENDOR "hbeam-cell")
 set(CPACK_PACKAGE_CONTACT "hbeam-cell maintainers <hbeam-cell@localhost>")
@@ -52,19 +77,30 @@ set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "Master-station software of an H-beam rive
 set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
 set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
-set(CPACK_DEBIAN_PACKAGE_SECTION misc)
+set(CPACK_DEBIAN_RUNTIME_PACKAGE_NAME hbeam-cell)
+set(CPACK_DEBIAN_RUNTIME_PACKAGE_SECTION misc)
+set(CPACK_COMPONENT_RUNTIME_DESCRIPTION "${CPACK_PACKAGE_DESCRIPTION_SUMMARY}")
+set(CPACK_DEBIAN_DEV_PACKAGE_NAME hbeam-cell-dev)
+set(CPACK_DEBIAN_DEV_PACKAGE_SECTION libdevel)
+set(CPACK_COMPONENT_DEV_DESCRIPTION
+    "hbeam-cell station protocol and client libraries for station drivers (find_package(hbeam))")
+# The headers include Boost's Asio; the static station library calls spdlog. No shared library of
+# ours, so nothing for dpkg-shlibdeps to find.
+set(CPACK_DEBIAN_DEV_PACKAGE_DEPENDS "libboost1.81-dev, libspdlog-dev")
+set(CPACK_DEBIAN_DEV_PACKAGE_SHLIBDEPS OFF)
 # dpkg-shlibdeps (dpkg-dev) derives Depends from the binaries' shared libraries; without it, the
 # Debian 12 runtime packages the build links.
 find_program(HBEAM_DPKG_SHLIBDEPS dpkg-shlibdeps)
 if(HBEAM_DPKG_SHLIBDEPS)
-  set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+  set(CPACK_DEBIAN_RUNTIME_PACKAGE_SHLIBDEPS ON)
 else()
-  set(CPACK_DEBIAN_PACKAGE_DEPENDS
+  set(CPACK_DEBIAN_RUNTIME_PACKAGE_DEPENDS
       "libc6 (>= 2.34), libstdc++6 (>= 12), libgcc-s1, libsqlite3-0 (>= 3.35), libsystemd0, libspdlog1.10, libfmt9")
 endif()
-set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/conffiles
-                                       ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/postinst
-                                       ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/prerm
-                                       ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/postrm)
+# The service's conffile and maintainer scripts belong to the runtime package only.
+set(CPACK_DEBIAN_RUNTIME_PACKAGE_CONTROL_EXTRA ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/conffiles
+                                               ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/postinst
+                                               ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/prerm
+                                               ${CMAKE_CURRENT_SOURCE_DIR}/systemd/debian/postrm)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
 include(CPack)

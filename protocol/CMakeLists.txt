@@ -8,6 +8,9 @@ hbeam_add_module(protocol
     src/frame_decoder.cpp
     src/messages.cpp
     src/transaction_tracker.cpp)
+# Installed for station drivers (cmake/install.cmake), which may link it into a shared library (a
+# controller plugin): position-independent code.
+set_target_properties(hbeam_protocol PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # libFuzzer harness for the decoder: clang only. The protocol sources are compiled into the harness
 # itself so that they carry the fuzzer's coverage instrumentation and sanitizers.

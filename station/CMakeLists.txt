@@ -24,3 +24,6 @@ hbeam_add_module(station
     src/station_server.cpp
   PUBLIC_DEPS hbeam::protocol hbeam::asio
   PRIVATE_DEPS spdlog::spdlog)
+# Installed for station drivers (cmake/install.cmake), which may link it into a shared library (a
+# controller plugin): position-independent code.
+set_target_properties(hbeam_station PROPERTIES POSITION_INDEPENDENT_CODE ON)
