@@ -59,7 +59,7 @@ install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/protocol/include/ ${CMAKE_CURRENT_
 install(EXPORT hbeamTargets NAMESPACE hbeam:: DESTINATION ${hbeam_cmake_dir} COMPONENT dev)
 configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/hbeamConfig.cmake.in
                               ${CMAKE_CURRENT_BINARY_DIR}/hbeamConfig.cmake INSTALL_DESTINATION ${hbeam_cmake_dir})
-# 0.x.y accepts requests for 0.x only: until 1.0 a minor version may change the API.
+# SameMajorVersion: this 0.1.0 meets find_package(hbeam 0.1) and refuses 0.2 and 1.0.
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/hbeamConfigVersion.cmake
                                  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/hbeamConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/hbeamConfigVersion.cmake
@@ -79,11 +79,11 @@ set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
 set(CPACK_DEBIAN_RUNTIME_PACKAGE_NAME hbeam-cell)
 set(CPACK_DEBIAN_RUNTIME_PACKAGE_SECTION misc)
-set(CPACK_COMPONENT_RUNTIME_DESCRIPTION "${CPACK_PACKAGE_DESCRIPTION_SUMMARY}")
 set(CPACK_DEBIAN_DEV_PACKAGE_NAME hbeam-cell-dev)
 set(CPACK_DEBIAN_DEV_PACKAGE_SECTION libdevel)
-set(CPACK_COMPONENT_DEV_DESCRIPTION
-    "hbeam-cell station protocol and client libraries for station drivers (find_package(hbeam))")
+# CPack puts the summary above a component's description (the runtime package has the summary alone).
+set(CPACK_DEBIAN_DEV_DESCRIPTION "The station protocol and client libraries for station drivers: headers,\n\
+static libraries and the CMake package: find_package(hbeam), hbeam::protocol, hbeam::station.")
 # The headers include Boost's Asio; the static station library calls spdlog. No shared library of
 # ours, so nothing for dpkg-shlibdeps to find.
 set(CPACK_DEBIAN_DEV_PACKAGE_DEPENDS "libboost1.81-dev, libspdlog-dev")
