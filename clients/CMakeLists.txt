@@ -3,7 +3,6 @@ add_executable(hbeam-eval hbeam_eval_main.cpp)
 target_link_libraries(hbeam-eval PRIVATE hbeam::policy_runtime hbeam::sim hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
-  find_package(benchmark REQUIRED)
   add_executable(hbeam-bench-sim bench/sim_benchmark.cpp)
   target_link_libraries(hbeam-bench-sim PRIVATE hbeam::sim benchmark::benchmark hbeam::options)
 endif()
@@ -15,8 +14,7 @@ add_executable(hbeam-station hbeam_station_main.cpp)
 target_link_libraries(hbeam-station PRIVATE hbeam::station spdlog::spdlog hbeam::options)
 
 if(HBEAM_BUILD_BENCHMARKS)
-  find_package(PkgConfig REQUIRED)
-  pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus)
+  # libmodbus (cmake/HbeamDependencies.cmake) is bench_rtt's anchor.
   add_executable(hbeam-bench hbeam_bench_main.cpp bench_rtt.cpp bench_tick.cpp)
   target_compile_definitions(hbeam-bench PRIVATE HBEAM_BENCH_NO_MAIN)
   target_link_libraries(hbeam-bench PRIVATE hbeam::policy hbeam::station spdlog::spdlog PkgConfig::LIBMODBUS
@@ -29,13 +27,15 @@ if(HBEAM_BUILD_BENCHMARKS)
   target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
 endif()
 
-# hbeamctl: the operator's JSON-lines client of hbeamd (Asio from the station headers, no daemon internals).
+# hbeamctl: the operator's JSON-lines client of hbeamd (Asio through the shim target, no station library,
+# no daemon internals).
 add_executable(hbeamctl hbeamctl_main.cpp)
-target_link_libraries(hbeamctl PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)
+target_link_libraries(hbeamctl PRIVATE hbeam::asio nlohmann_json::nlohmann_json hbeam::options)
 
-# hbeam-twin: the digital-twin client of hbeamd's twin stream (Asio from the station headers, no daemon internals).
+# hbeam-twin: the digital-twin client of hbeamd's twin stream (Asio through the shim target, no station
+# library, no daemon internals).
 add_executable(hbeam-twin hbeam_twin_main.cpp)
-target_link_libraries(hbeam-twin PRIVATE hbeam::station nlohmann_json::nlohmann_json hbeam::options)
+target_link_libraries(hbeam-twin PRIVATE hbeam::asio nlohmann_json::nlohmann_json hbeam::options)
 
 # hbeam-report: the paper's comparison (docs/results.md and its gnuplot plots); its pure pieces are a
 # small library that tests/clients checks directly.
