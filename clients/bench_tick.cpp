@@ -21,6 +21,7 @@
 #include "cli_args.hpp"
 #include "hbeam/daemon/emulated_stations.hpp"
 #include "hbeam/daemon/production_record.hpp"
+#include "hbeam/daemon/realtime.hpp"
 #include "hbeam/sim/job_generator.hpp"
 
 int bench_tick_main(int argc, char** argv);
@@ -30,17 +31,21 @@ namespace {
 namespace asio = boost::asio;
 
 constexpr const char* kTickUsage =
-    "usage: hbeam-bench tick [--steps N] [--plates N] [--time-scale K] [--model FILE] [--json]\n"
+    "usage: hbeam-bench tick [--steps N] [--plates N] [--time-scale K] [--model FILE] [--realtime-priority N]\n"
+    "                        [--json]\n"
     "  --steps N       control steps to measure (default 2000)\n"
     "  --plates N      plates of each job run (default 8)\n"
     "  --time-scale K  station seconds per wall second (default 20: a 5 ms step period)\n"
-    "  --model FILE    learned model (default models/rmappo.hbm when present, else the planner)\n";
+    "  --model FILE    learned model (default models/rmappo.hbm when present, else the planner)\n"
+    "  --realtime-priority N  the loop's and the stations' threads SCHED_FIFO at N, as hbeamd's\n"
+    "                  realtime_priority (default 0: normal priority)\n";
 
 struct TickOptions {
   std::size_t steps = 2000;
   std::size_t plates = 8;
   double time_scale = 20.0;
   std::string model;
+  int realtime_priority = 0;
   bool json = false;
 };
 
@@ -76,6 +81,9 @@ int bench_tick_main(int argc, char** argv) {
         o.time_scale = hbeam::cli::parse_number(value(), "--time-scale");
       } else if (a == "--model") {
         o.model = value();
+      } else if (a == "--realtime-priority") {
+        o.realtime_priority = static_cast<int>(
+            hbeam::cli::parse_whole(value(), "--realtime-priority", 0, hbeam::daemon::kMaxRealtimePriority));
       } else if (a == "--json") {
         o.json = true;
       } else if (a == "--help" || a == "-h") {
@@ -94,6 +102,7 @@ int bench_tick_main(int argc, char** argv) {
   hbeam::daemon::DaemonConfig cfg;
   cfg.time_scale = o.time_scale;
   cfg.model = o.model;
+  cfg.realtime_priority = o.realtime_priority;
   try {
     cfg.validate();
   } catch (const hbeam::daemon::ConfigError& e) {
@@ -104,6 +113,14 @@ int bench_tick_main(int argc, char** argv) {
     std::cerr << "hbeam-bench tick: --plates goes beyond max_plates = " << cfg.cell.max_plates << "\n";
     return 2;
   }
+  // This thread runs the loop, as hbeamd's main thread does; the stations' thread sets its own.
+  if (o.realtime_priority > 0) {
+    if (auto ec = hbeam::daemon::enter_realtime(o.realtime_priority)) {
+      std::cerr << "hbeam-bench tick: --realtime-priority " << o.realtime_priority << ": " << ec.message() << "\n";
+      return 1;
+    }
+  }
+  const int realtime = hbeam::daemon::realtime_priority();
   char dir_template[] = "/tmp/hbeam-bench-tick-XXXXXX";
   if (::mkdtemp(dir_template) == nullptr) {
     std::cerr << "hbeam-bench tick: cannot create a temporary folder\n";
@@ -189,6 +206,9 @@ int bench_tick_main(int argc, char** argv) {
       {"decide_dispatch", summary(decide_us)},
       {"period_us", static_cast<double>(cfg.step_period().count()) / 1000.0},
       {"overruns", metrics.value("overruns", 0)},
+      {"late_periods", metrics.value("late_periods", 0)},
+      {"watchdog_recoveries", metrics.value("watchdog_recoveries", 0)},
+      {"realtime_priority", realtime},
       {"jobs", jobs},
       {"plates_per_job", o.plates},
       {"time_scale", o.time_scale},

@@ -17,6 +17,7 @@ hbeam_add_module(daemon
     src/line_framer.cpp
     src/lookahead_worker.cpp
     src/production_cycle.cpp
+    src/station_clock.cpp
     src/realtime.cpp
     src/progress_supervisor.cpp
     src/production_record.cpp

@@ -71,6 +71,7 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
       controllers_(io.get_executor(), config, [this](const LookaheadResult& r) { on_lookahead(r); }),
       timer_(io),
       phase_(config.step_period()),
+      clock_(config.cell.dt),
       read_ring_(kLatencyRing),
       decide_ring_(kLatencyRing),
       step_ring_(kLatencyRing) {
@@ -227,37 +228,16 @@ void Cell::on_reads_done() {
       // Cell time runs on through a tick the plan does not step: the stations' clock counts it from
       // the base, or a stall would vanish from the record's makespan (a job recorded under its LB).
       // Not across a stop: that is downtime, counted apart.
-      if (clock_base_counts_) job_->step = std::max(job_->step, clock_base_job_step_ + clock_since_base() + 1);
+      if (auto now = clock_.job_step_now(station_times())) job_->step = std::max(job_->step, *now);
     }
   }
-  stepped_last_tick_ = false;
+  clock_.interrupt();
 }
 
-int Cell::stations_clock(bool rebase) {
-  // The plan keeps the stations' clock, counted from a base taken whenever the job was not stepping
-  // (a start, a resume, a station held in SAFE): a late tick neither slows the plan nor lets a
-  // running program get ahead of it. The fastest clock counts; a slower station shows as trailing.
-  const auto& live = bank_.live();
-  if (rebase) {
-    // Counting on from the last base (no stop since), the new base goes on from where the stations'
-    // clock is now; after a stop, from the job's step.
-    const int job_step = clock_base_counts_ ? clock_base_job_step_ + clock_since_base() : job_->step;
-    for (std::size_t i = 0; i < sim::kAgentCount; ++i) clock_base_[i] = live[i].station_time_us;
-    clock_base_job_step_ = job_step;
-    clock_base_plan_step_ = job_->cycle->plan_step();
-    clock_base_counts_ = true;
-  }
-  return clock_since_base();
-}
-
-int Cell::clock_since_base() const {
-  const auto& live = bank_.live();
-  int clock = 0;
-  for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
-    const double d = static_cast<double>(live[i].station_time_us) - static_cast<double>(clock_base_[i]);
-    clock = std::max(clock, static_cast<int>(std::llround(d / (config_.cell.dt * 1e6))));
-  }
-  return clock;
+StationTimes Cell::station_times() const {
+  StationTimes t{};
+  for (std::size_t i = 0; i < sim::kAgentCount; ++i) t[i] = bank_.live()[i].station_time_us;
+  return t;
 }
 
 void Cell::record_step_timing(Clock::time_point decide_start) {
@@ -275,7 +255,7 @@ void Cell::advance_job() {
   ActiveJob& j = *job_;
   const sim::CellParams& params = config_.cell;
   if (!j.cycle) {
-    stepped_last_tick_ = false;
+    clock_.interrupt();
     if (!config_.lookahead) {
       begin_plan(Prediction{});  // configured without predictions: the plan starts at once
       return;
@@ -296,12 +276,11 @@ void Cell::advance_job() {
     // thread (a search that outlasted the stations' watchdogs would stop them again, and again).
     controller.resync(params, j.job, j.cycle->state());
     j.resync = false;
-    stepped_last_tick_ = false;
+    clock_.interrupt();
   }
-  const int clock = stations_clock(!stepped_last_tick_);
+  const int clock = clock_.step_tick(station_times(), j.step, j.cycle->plan_step());
   // The plan step for the commands of the stations' next step.
-  const int elapsed = clock_base_plan_step_ + clock + 1 - j.cycle->plan_step();
-  stepped_last_tick_ = true;
+  const int elapsed = clock_.base_plan_step() + clock + 1 - j.cycle->plan_step();
   const CycleStep r = j.cycle->step(views, controller, elapsed);
   catch_up_steps_ += static_cast<std::uint64_t>(r.caught_up);
   if (r.collision) {
@@ -320,7 +299,7 @@ void Cell::advance_job() {
 
   // Cell time: the station steps that passed.
   const int before = j.step;
-  j.step = std::max(j.step, clock_base_job_step_ + clock + 1);
+  j.step = std::max(j.step, clock_.base_job_step() + clock + 1);
   if (Clock::now() - j.checkpointed_at >= kCheckpointEvery) {
     j.checkpointed_at = Clock::now();
     if (auto ec = record_.record_job_progress(j.id, j.step))
@@ -403,7 +382,7 @@ void Cell::supervise(const CycleStep& r) {
   }
   // A station that follows none of the plan's recent states: its command was lost or refused, or it
   // cannot move as planned. The plan waits for it a while, then the cell stops, naming it.
-  stepped_last_tick_ = false;  // the plan waits: the stations' clock is counted afresh after
+  clock_.interrupt();  // the plan waits: the stations' clock is counted afresh after
   const auto a = static_cast<std::size_t>(r.lost_agent);
   const auto expected = ProductionCycle::expected_program(config_.cell, s, a);
   const auto& live = bank_.live();
@@ -564,8 +543,7 @@ void Cell::begin_plan(const Prediction& prediction) {
   controllers_.active().reset(config_.cell, j.job, j.start);
   // The job's steps are the stations' from the plan's first step: the clock's base is taken then
   // (a job started the moment the last ended would otherwise count from that job's base).
-  stepped_last_tick_ = false;
-  clock_base_counts_ = false;
+  clock_.restart();
   if (j.predicted_steps > 0)
     spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
                  j.lb_steps);
@@ -636,7 +614,7 @@ CommandReply Cell::resume() {
     // found in the record after a restart starts its plan from where the robots are.
     if (job_->cycle) {
       job_->resync = true;
-      clock_base_counts_ = false;  // the stop's time is downtime: counted afresh from the next step
+      clock_.restart();  // the stop's time is downtime: counted afresh from the next step
     } else {
       job_->start = start_state();
       job_->planning_since = Clock::now();

@@ -1,5 +1,7 @@
 #include "hbeam/daemon/emulated_stations.hpp"
 
+#include "hbeam/daemon/realtime.hpp"
+
 #include <chrono>
 #include <future>
 #include <thread>
@@ -43,6 +45,8 @@ EmulatedStations::EmulatedStations(const DaemonConfig& config) : config_(config)
     servers_[i]->start();
   }
   thread_ = std::thread([this] {
+    // Stand-ins for machines with real-time controllers of their own, when the master is one too.
+    if (config_.realtime_priority > 0) (void)enter_realtime(config_.realtime_priority);
     auto guard = asio::make_work_guard(io_);
     io_.run();
   });

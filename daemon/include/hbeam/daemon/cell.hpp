@@ -23,6 +23,7 @@
 #include "hbeam/daemon/lookahead_worker.hpp"
 #include "hbeam/daemon/production_cycle.hpp"
 #include "hbeam/daemon/progress_supervisor.hpp"
+#include "hbeam/daemon/station_clock.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/prometheus.hpp"
 #include "hbeam/daemon/safety_guard.hpp"
@@ -149,8 +150,7 @@ class Cell {
   void schedule_tick();
   void on_reads_done();
   void advance_job();
-  [[nodiscard]] int stations_clock(bool rebase);
-  [[nodiscard]] int clock_since_base() const;  // the fastest station's steps since the base
+  [[nodiscard]] StationTimes station_times() const;  // each station's time at the last read
   void record_step_timing(std::chrono::steady_clock::time_point decide_start);
   void begin_plan(const Prediction& prediction);
   void on_event(const CycleEvent& event);
@@ -187,13 +187,7 @@ class Cell {
   std::uint64_t job_generation_ = 0;
   nlohmann::json last_job_ = nullptr;
 
-  // The stations' clocks when the plan was last re-based, and the job and plan steps then: the plan
-  // keeps the fastest station's clock from there.
-  std::array<std::uint64_t, sim::kAgentCount> clock_base_{};
-  int clock_base_job_step_ = 0;
-  int clock_base_plan_step_ = 0;
-  bool stepped_last_tick_ = false;  // the previous tick advanced the job (else the base is stale)
-  bool clock_base_counts_ = false;  // the base was taken in this run of the job (no stop since)
+  StationClock clock_;  // the job's cell time: the stations' clock, re-based when the plan did not step
   bool stopping_ = false;
   EventSink events_;
 

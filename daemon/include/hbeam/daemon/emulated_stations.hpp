@@ -36,7 +36,8 @@ namespace hbeam::daemon {
     boost::asio::io_context& io, const DaemonConfig& config);
 
 /// The five on their own io_context and thread, like separate machines: started at construction,
-/// stopped and joined at destruction. For benchmarks and tests that run a Cell or a Daemon against
+/// stopped and joined at destruction; the thread runs SCHED_FIFO when config.realtime_priority asks.
+/// For benchmarks and tests that run a Cell or a Daemon against
 /// stations they control.
 class EmulatedStations {
  public:
