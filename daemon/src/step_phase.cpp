@@ -92,14 +92,20 @@ std::optional<StepPhase::Clock::time_point> StepPhase::probe(Clock::time_point n
   return at_ns(next_at_phase(ns(now) + period_ / 2, mid));
 }
 
+std::int64_t StepPhase::read_delay(std::int64_t lo, std::int64_t hi) const noexcept {
+  // After the last station's step by a quarter of what is left of the period (a station's timer
+  // may fire late), which leaves three quarters for the read, the decision and the commands. Half
+  // measured no better (0.19-0.22% against the prediction in two live-pace runs at time scale 20, a
+  // quarter 0.16-0.37% in four) and left the earliest station less than half a period.
+  return (period_ - (hi - lo)) / kReadDelayDivisor;
+}
+
 StepPhase::Clock::time_point StepPhase::align(Clock::time_point due, Clock::time_point now) const noexcept {
   if (!known()) return due;
   std::int64_t lo = 0;
   std::int64_t hi = 0;
   (void)group(lo, hi);
-  // After the last station's step by a quarter of what is left of the period (a station's timer
-  // may fire late), which leaves three quarters for the read, the decision and the commands.
-  const std::int64_t phase = hi + (period_ - (hi - lo)) / 4;
+  const std::int64_t phase = hi + read_delay(lo, hi);
   std::int64_t t = next_at_phase(ns(due) - period_ + 1, phase);
   if (t < ns(now) + period_ / 2) t += period_;
   return at_ns(t);
@@ -109,7 +115,7 @@ std::int64_t StepPhase::read_after_step_us() const noexcept {
   std::int64_t lo = 0;
   std::int64_t hi = 0;
   if (!known() || !group(lo, hi)) return 0;
-  return (period_ - (hi - lo)) / 4 / 1000;
+  return read_delay(lo, hi) / 1000;
 }
 
 std::int64_t StepPhase::spread_us() const noexcept {

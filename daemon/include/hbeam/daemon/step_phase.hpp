@@ -48,6 +48,8 @@ class StepPhase {
   [[nodiscard]] std::int64_t spread_us() const noexcept;
 
  private:
+  static constexpr std::int64_t kReadDelayDivisor = 4;  // the read this far into what the spread leaves
+  [[nodiscard]] std::int64_t read_delay(std::int64_t lo, std::int64_t hi) const noexcept;
   struct Interval {
     bool has = false;
     std::int64_t lo = 0;  // step 0 fell after lo (ns on the master's clock)...
