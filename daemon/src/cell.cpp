@@ -205,16 +205,21 @@ void Cell::on_reads_done() {
       const p::StationState state = bank_.live()[i].state;
       if (state == p::StationState::kSafe) {
         all_operational = false;
-        // Its watchdog tripped (or it was just brought up): the outputs were held, ask again. The
-        // job asked for this motion and the plan re-bases on where the station stopped; said aloud.
-        if (bank_.enable(i) && mode_ == Mode::kRunning) {
+        // SAFE after it ran OPERATIONAL, and not sent there by the cell: its watchdog tripped, the
+        // outputs were held; ask again. The job asked for this motion and the plan re-bases on where
+        // the station stopped; said aloud. SAFE as it came up (a job started right after) is no trip.
+        if (bank_.enable(i) && mode_ == Mode::kRunning && was_operational_[i]) {
           ++watchdog_recoveries_;
           spdlog::warn("{}: found SAFE during the job (its watchdog tripped: the master was late); enabled again",
                        bank_.name(i));
           emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
         }
+        was_operational_[i] = false;
       } else if (state != p::StationState::kOperational) {
         all_operational = false;
+        was_operational_[i] = false;
+      } else {
+        was_operational_[i] = true;
       }
     }
     if (mode_ == Mode::kRunning && all_operational && job_) {
@@ -589,6 +594,7 @@ CommandReply Cell::pause() {
   if (mode_ != Mode::kRunning || !job_) return CommandReply::failure("no running job");
   mode_ = Mode::kPaused;
   bank_.stop_all(true);
+  was_operational_.fill(false);  // sent to SAFE by the cell, not by a watchdog
   checkpoint_stop();
   // Persisted before it is acknowledged: a restart comes up paused too.
   if (auto ec = record_.set_job_paused(job_->id, true, "pause"))
@@ -655,6 +661,7 @@ void Cell::external_alert(const std::string& source, const std::string& message)
 
 void Cell::latch_fault(const std::string& code, const std::string& message) {
   bank_.stop_all(true);
+  was_operational_.fill(false);  // sent to SAFE by the cell, not by a watchdog
   if (mode_ == Mode::kFault) {
     spdlog::warn("fault (already latched): {}: {}", code, message);
     return;
@@ -688,6 +695,7 @@ void Cell::on_link_up(std::size_t i, const p::StateReply& st, bool restarted) {
 
 void Cell::on_link_down(std::size_t i, std::error_code ec) {
   const std::string& name = config_.stations[i].name;
+  was_operational_[i] = false;
   phase_.forget(i);
   emit({{"event", "link.down"}, {"station", name}, {"error", ec.message()}});
   if (stopping_) return;
@@ -716,6 +724,7 @@ void Cell::shutdown(std::function<void()> done) {
   }
   stopping_ = true;
   timer_.cancel();
+  was_operational_.fill(false);
   bank_.stop_and_safe_all(std::move(done));
 }
 

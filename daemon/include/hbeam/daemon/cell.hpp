@@ -187,7 +187,8 @@ class Cell {
   std::uint64_t job_generation_ = 0;
   nlohmann::json last_job_ = nullptr;
 
-  StationClock clock_;  // the job's cell time: the stations' clock, re-based when the plan did not step
+  StationClock clock_;
+  std::array<bool, sim::kAgentCount> was_operational_{};  // read OPERATIONAL since it was last SAFE  // the job's cell time: the stations' clock, re-based when the plan did not step
   bool stopping_ = false;
   EventSink events_;
 
