@@ -51,14 +51,7 @@ using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
 
 DaemonConfig access_config(const TempDir& dir) {
-  DaemonConfig c;
-  c.emulate = true;
-  c.time_scale = 20.0;
-  c.status_port = 0;
-  c.twin_port = 0;
-  c.web_port = 0;
-  c.db = dir.file("record.db");
-  c.token_file = dir.file("token");
+  DaemonConfig c = test::emulated_config(dir, 20.0);
   c.db_full_sync = false;
   return c;
 }

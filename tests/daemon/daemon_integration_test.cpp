@@ -28,14 +28,7 @@ using test::wait_status;
 using namespace std::chrono_literals;
 
 DaemonConfig test_config(const TempDir& dir) {
-  DaemonConfig c;
-  c.emulate = true;
-  c.time_scale = test::test_time_scale(25.0);
-  c.status_port = 0;
-  c.twin_port = 0;
-  c.web_port = 0;
-  c.db = dir.file("record.db");
-  c.token_file = dir.file("token");
+  DaemonConfig c = test::emulated_config(dir, test::test_time_scale(25.0));
   c.max_line = 1024;
   return c;
 }

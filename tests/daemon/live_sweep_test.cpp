@@ -68,14 +68,7 @@ std::vector<SweepJob> sweep_jobs() {
 
 TEST(LiveSweep, EveryJobOfOneToSixteenPlatesIsDoneLiveAtTheSimulatorsPace) {
   TempDir dir;
-  DaemonConfig cfg;
-  cfg.emulate = true;
-  cfg.time_scale = test::test_time_scale(25.0);
-  cfg.status_port = 0;
-  cfg.twin_port = 0;
-  cfg.web_port = 0;
-  cfg.db = dir.file("record.db");
-  cfg.token_file = dir.file("token");
+  DaemonConfig cfg = test::emulated_config(dir, test::test_time_scale(25.0));
   cfg.model = std::string(HBEAM_MODELS_DIR) + "/rmappo.hbm";
   // As on the cell's PC: the loop SCHED_FIFO, so that the other tests ctest runs beside this one
   // do not delay its steps (CI runs as root; elsewhere the kernel may refuse, see below).

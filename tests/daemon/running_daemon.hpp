@@ -6,7 +6,23 @@
 #include <memory>
 #include <thread>
 
+#include "test_support.hpp"
+
 namespace hbeam::daemon::test {
+
+/// The daemon tests' configuration: five emulated stations at time_scale, every port ephemeral on
+/// loopback, the record and the token in dir. Each test adds what it is about.
+[[nodiscard]] inline DaemonConfig emulated_config(const TempDir& dir, double time_scale) {
+  DaemonConfig c;
+  c.emulate = true;
+  c.time_scale = time_scale;
+  c.status_port = 0;
+  c.twin_port = 0;
+  c.web_port = 0;
+  c.db = dir.file("record.db");
+  c.token_file = dir.file("token");
+  return c;
+}
 
 /// A daemon on its own thread (no signal handling); stopped as by SIGTERM and joined at destruction.
 class RunningDaemon {

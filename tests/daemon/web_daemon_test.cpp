@@ -27,14 +27,7 @@ using namespace test::web;
 constexpr double kTimeScale = test::test_time_scale(25.0);
 
 DaemonConfig web_config(const TempDir& dir) {
-  DaemonConfig c;
-  c.emulate = true;
-  c.time_scale = kTimeScale;
-  c.status_port = 0;
-  c.twin_port = 0;
-  c.web_port = 0;
-  c.db = dir.file("record.db");
-  c.token_file = dir.file("token");
+  DaemonConfig c = test::emulated_config(dir, kTimeScale);
   c.backoff_min = std::chrono::milliseconds(50);
   c.backoff_max = std::chrono::milliseconds(200);
   return c;
