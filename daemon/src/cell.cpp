@@ -208,13 +208,16 @@ void Cell::on_reads_done() {
         // SAFE after it ran OPERATIONAL, and not sent there by the cell: its watchdog tripped, the
         // outputs were held; ask again. The job asked for this motion and the plan re-bases on where
         // the station stopped; said aloud. SAFE as it came up (a job started right after) is no trip.
-        if (bank_.enable(i) && mode_ == Mode::kRunning && was_operational_[i]) {
-          ++watchdog_recoveries_;
-          spdlog::warn("{}: found SAFE during the job (its watchdog tripped: the master was late); enabled again",
-                       bank_.name(i));
-          emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
+        // Until the enable is sent (one may be in flight), the trip is still to be reported.
+        if (bank_.enable(i)) {
+          if (mode_ == Mode::kRunning && was_operational_[i]) {
+            ++watchdog_recoveries_;
+            spdlog::warn("{}: found SAFE during the job (its watchdog tripped: the master was late); enabled again",
+                         bank_.name(i));
+            emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
+          }
+          was_operational_[i] = false;
         }
-        was_operational_[i] = false;
       } else if (state != p::StationState::kOperational) {
         all_operational = false;
         was_operational_[i] = false;
