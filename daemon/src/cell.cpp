@@ -116,7 +116,6 @@ void Cell::start() {
     j.start.plates = plates;
     j.start.plates_done = j.plates_done;
     j.plates = plates;
-    j.progress.begin(j.step, -1);
     // A restart never moves a robot by itself: the job waits, paused, for an operator's resume.
     if (auto ec = record_.note_restart(j.id, j.step))
       spdlog::error("job {}: cannot record the restart: {}", j.id, ec.message());
