@@ -181,6 +181,9 @@ int bench_tick_main(int argc, char** argv) {
   } catch (const std::exception& e) {
     error = e.what();
   }
+  // Steps the stations' thread ran a whole period late: the machine, not the loop, stalled then.
+  std::uint64_t catch_up = 0;
+  for (std::size_t i = 0; i < hbeam::sim::kAgentCount; ++i) catch_up += stations->catch_up_steps(i);
   stations.reset();
   std::error_code ignored;
   std::filesystem::remove_all(dir, ignored);
@@ -203,6 +206,7 @@ int bench_tick_main(int argc, char** argv) {
       {"overruns", metrics.value("overruns", 0)},
       {"late_periods", metrics.value("late_periods", 0)},
       {"watchdog_recoveries", metrics.value("watchdog_recoveries", 0)},
+      {"station_catch_up_steps", catch_up},
       {"realtime_priority", realtime},
       {"jobs", jobs},
       {"plates_per_job", o.plates},
@@ -220,7 +224,10 @@ int bench_tick_main(int argc, char** argv) {
                 out["read_five"]["p99_us"].get<double>());
     std::printf("  decide+send  p50 %7.1f us  p99 %7.1f us\n", out["decide_dispatch"]["p50_us"].get<double>(),
                 out["decide_dispatch"]["p99_us"].get<double>());
-    std::printf("  overruns %lld\n", static_cast<long long>(out["overruns"].get<std::int64_t>()));
+    std::printf("  overruns %lld, late periods %lld, stations' catch-up steps %llu\n",
+                static_cast<long long>(out["overruns"].get<std::int64_t>()),
+                static_cast<long long>(out["late_periods"].get<std::int64_t>()),
+                static_cast<unsigned long long>(catch_up));
   }
   return 0;
 }

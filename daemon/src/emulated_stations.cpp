@@ -7,6 +7,7 @@
 #include <thread>
 #include <utility>
 
+#include "hbeam/station/station_model.hpp"
 #include "hbeam/station/station_server.hpp"
 
 namespace hbeam::daemon {
@@ -101,12 +102,20 @@ void EmulatedStations::restart(std::size_t i) {
   servers_[i]->start();
 }
 
-std::uint64_t EmulatedStations::watchdog_trips(std::size_t i) {
+std::uint64_t EmulatedStations::read_model(std::size_t i, std::uint64_t (*read)(const station::StationModel&)) {
   auto p = std::make_shared<std::promise<std::uint64_t>>();
   auto f = p->get_future();
   station::StationServer* s = servers_.at(i).get();
-  asio::post(io_, [s, p] { p->set_value(s->model().watchdog_trips()); });
+  asio::post(io_, [s, p, read] { p->set_value(read(s->model())); });
   return f.wait_for(std::chrono::seconds(2)) == std::future_status::ready ? f.get() : 0;
+}
+
+std::uint64_t EmulatedStations::watchdog_trips(std::size_t i) {
+  return read_model(i, [](const station::StationModel& m) { return m.watchdog_trips(); });
+}
+
+std::uint64_t EmulatedStations::catch_up_steps(std::size_t i) {
+  return read_model(i, [](const station::StationModel& m) { return m.catch_up_steps(); });
 }
 
 }  // namespace hbeam::daemon

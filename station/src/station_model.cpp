@@ -133,8 +133,12 @@ void StationModel::inject_fault(FaultCode fault) noexcept {
   fault_ = fault;
 }
 
-void StationModel::step() noexcept {
+void StationModel::step(StepTiming timing) noexcept {
   ++steps_;
+  if (timing == StepTiming::kCatchUp) {
+    ++catch_up_steps_;
+    ++last_frame_step_;  // the silence the watchdog counts does not grow
+  }
   if (state_ == StationState::kOperational && steps_ - last_frame_step_ >= watchdog_steps_) {
     ++watchdog_trips_;
     hold_base();

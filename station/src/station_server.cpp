@@ -324,9 +324,11 @@ void StationServer::Core::arm_step(Clock::time_point at) {
   step_timer.expires_at(at);
   step_timer.async_wait([self = shared_from_this()](const error_code& ec) {
     if (ec || self->stopped) return;
-    self->model.step();
-    self->next_step += self->step_period;
     const auto now = Clock::now();
+    // A whole period late, the station itself stalled (this emulator shares the master's machine):
+    // the watchdog does not blame the master for it.
+    self->model.step(now - self->next_step >= self->step_period ? StepTiming::kCatchUp : StepTiming::kOnTime);
+    self->next_step += self->step_period;
     // Late by more than a few steps (a stalled process): resume from now rather than burst.
     if (self->next_step + 4 * self->step_period < now) self->next_step = now;
     self->arm_step(self->next_step);

@@ -391,6 +391,24 @@ TEST(Watchdog, SilenceDropsToSafeAfterThreeSteps) {
   EXPECT_NEAR(m.base_y(), 0.4, 1e-12);
 }
 
+TEST(Watchdog, CatchUpStepsDoNotCountAsSilence) {
+  StationModel m = gripper();
+  make_operational(m);
+  ASSERT_FALSE(m.move_base(8.0, 2.0));
+  m.feed_watchdog();
+  const std::uint64_t before = m.steps();
+  m.step();
+  for (int i = 0; i < 10; ++i) m.step(StepTiming::kCatchUp);  // the station's own stall
+  m.step();  // two silent steps on time: not yet
+  EXPECT_EQ(m.state(), StationState::kOperational);
+  EXPECT_EQ(m.catch_up_steps(), 10U);
+  EXPECT_EQ(m.steps(), before + 12U);
+  EXPECT_NEAR(m.base_y(), 12 * 0.2, 1e-9);  // a catch-up step is a whole step of motion
+  m.step();  // the third on time: the master has been silent long enough
+  EXPECT_EQ(m.state(), StationState::kSafe);
+  EXPECT_EQ(m.watchdog_trips(), 1U);
+}
+
 TEST(Watchdog, FedEveryStepNeverTrips) {
   StationModel m = gripper();
   make_operational(m);

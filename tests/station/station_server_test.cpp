@@ -7,6 +7,7 @@
 
 #include <array>
 #include <chrono>
+#include <future>
 #include <memory>
 #include <random>
 #include <thread>
@@ -44,6 +45,16 @@ class LiveStation {
 
   [[nodiscard]] tcp::endpoint endpoint() const { return server_->local_endpoint(); }
   [[nodiscard]] StationServer& server() { return *server_; }
+  /// Blocks the station's thread for d, as a busy machine's scheduler can.
+  void stall(std::chrono::milliseconds d) {
+    asio::post(io_, [d] { std::this_thread::sleep_for(d); });
+  }
+  /// The model's catch-up steps, read on the station's thread.
+  [[nodiscard]] std::uint64_t catch_up_steps() {
+    std::promise<std::uint64_t> n;
+    asio::post(io_, [&] { n.set_value(server_->model().catch_up_steps()); });
+    return n.get_future().get();
+  }
 
  private:
   asio::io_context io_;
@@ -136,6 +147,26 @@ TEST(StationServer, WatchdogDropsASilentMasterToSafe) {
   // Two steps of motion after the last frame, then the trip: 0.4 m.
   EXPECT_NEAR(st.base_y, 0.4, 1e-9);
   EXPECT_EQ(st.target_y, st.base_y);
+}
+
+TEST(StationServer, ItsOwnStallIsNotTheMastersSilence) {
+  // Real time (scale 1): 100 ms steps, the watchdog 3 of them. The station's thread stalls for 4.5
+  // steps while the master asks every 20 ms; then it runs the steps it owes back to back, after one
+  // frame. Counted as silence they would trip the watchdog.
+  StationConfig config = fast_gripper(300ms);
+  config.time_scale = 1.0;
+  LiveStation s(config);
+  BlockingStationClient c;
+  ASSERT_FALSE(c.connect(s.endpoint(), kTimeout));
+  make_operational(c);
+  p::StateReply st;
+  for (int i = 0; i < 60; ++i) {
+    if (i == 10) s.stall(450ms);
+    ASSERT_FALSE(c.call(p::ReadStateRequest{}, st, kTimeout));
+    ASSERT_EQ(st.state, p::StationState::kOperational) << "read " << i;
+    c.run_for(20ms);
+  }
+  EXPECT_GE(s.catch_up_steps(), 3U);
 }
 
 TEST(StationServer, RefusesASecondMaster) {

@@ -18,6 +18,7 @@
 
 namespace hbeam::station {
 class StationServer;
+class StationModel;
 }
 
 namespace hbeam::daemon {
@@ -65,8 +66,12 @@ class EmulatedStations {
   void restart(std::size_t i);
   /// Times station i's watchdog dropped it to SAFE, read on the stations' thread (0 if that takes over 2 s).
   [[nodiscard]] std::uint64_t watchdog_trips(std::size_t i);
+  /// Steps station i ran a whole period or more late (the machine stalled), read as watchdog_trips.
+  [[nodiscard]] std::uint64_t catch_up_steps(std::size_t i);
 
  private:
+  std::uint64_t read_model(std::size_t i, std::uint64_t (*read)(const station::StationModel&));
+
   DaemonConfig config_;
   boost::asio::io_context io_;
   std::vector<std::unique_ptr<station::StationServer>> servers_;

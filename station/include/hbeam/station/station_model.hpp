@@ -29,6 +29,12 @@ namespace hbeam::station {
 /// Motion queue, as PLCopen's buffered mode: a move asked for while a program runs is buffered (the
 /// last one wins) and a program asked for while the base closes in on its target waits for it, so a
 /// master can send the next command one step early. stop(), SAFE and FAULT drop both.
+/// How a step's instant relates to its schedule (see StationModel::step).
+enum class StepTiming : std::uint8_t {
+  kOnTime,   ///< run within one step period of its due instant
+  kCatchUp,  ///< run a whole period or more late: the station's own thread had stalled
+};
+
 class StationModel {
  public:
   /// Validates config (throws std::invalid_argument naming the field) and powers on: INIT, at home.
@@ -60,8 +66,10 @@ class StationModel {
   /// Notes a frame from the master: restarts the watchdog.
   void feed_watchdog() noexcept { last_frame_step_ = steps_; }
 
-  /// Advances the model by one step_dt.
-  void step() noexcept;
+  /// Advances the model by one step_dt. A catch-up step does not count towards the watchdog: frames
+  /// the master sent while the station stalled waited unread, and a station on a controller of its
+  /// own would have read them between those steps.
+  void step(StepTiming timing = StepTiming::kOnTime) noexcept;
   /// Adds dt seconds of station time and runs as many whole steps as are due; returns how many.
   std::uint64_t advance(double dt) noexcept;
 
@@ -97,6 +105,8 @@ class StationModel {
   [[nodiscard]] std::uint64_t steps() const noexcept { return steps_; }
   /// Station time since power-on, microseconds (steps * step_dt).
   [[nodiscard]] std::uint64_t station_time_us() const noexcept;
+  /// Catch-up steps run (the station's own thread stalled a whole step or more).
+  [[nodiscard]] std::uint64_t catch_up_steps() const noexcept { return catch_up_steps_; }
   /// Times the watchdog dropped the station to SAFE.
   [[nodiscard]] std::uint64_t watchdog_trips() const noexcept { return watchdog_trips_; }
   /// The watchdog timeout in whole steps (ceil(watchdog / step_dt)).
@@ -135,6 +145,7 @@ class StationModel {
   std::uint64_t steps_ = 0;
   std::uint64_t last_frame_step_ = 0;
   std::uint64_t watchdog_trips_ = 0;
+  std::uint64_t catch_up_steps_ = 0;
   double pending_time_ = 0.0;  // advance(): station time not yet spent on whole steps
 };
 
