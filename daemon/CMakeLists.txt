@@ -8,6 +8,8 @@ hbeam_add_module(daemon
   SOURCES
     src/web_server.cpp
     src/cell.cpp
+    src/active_job.cpp
+    src/cell_counters.cpp
     src/twin_server.cpp
     src/controller_selector.cpp
     src/latency_ring.cpp

@@ -16,7 +16,6 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-constexpr std::size_t kLatencyRing = 2048;
 constexpr int kLookaheadEverySteps = 50;  // 5 s of cell time
 constexpr std::chrono::milliseconds kPlanningLimit{2000};  // wall time for the start prediction
 constexpr std::chrono::seconds kCheckpointEvery{1};        // wall time between progress checkpoints
@@ -26,27 +25,10 @@ std::uint32_t micros_since(Clock::time_point t0) {
   return static_cast<std::uint32_t>(std::clamp<std::int64_t>(us, 0, 0xFFFFFFFF));
 }
 
-json to_json(const LatencyRing::Summary& s) {
-  if (s.count == 0) return {{"count", 0}};
-  return {{"count", s.count}, {"p50_us", s.p50_us}, {"p99_us", s.p99_us}, {"max_us", s.max_us}};
-}
-
 std::array<std::string, sim::kAgentCount> station_names(const DaemonConfig& config) {
   std::array<std::string, sim::kAgentCount> names;
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) names[i] = config.stations[i].name;
   return names;
-}
-
-const char* to_string_phase(sim::GripperPhase ph) {
-  switch (ph) {
-    case sim::GripperPhase::kGripping: return "gripping";
-    case sim::GripperPhase::kCarrying: return "carrying";
-    case sim::GripperPhase::kCooperating: return "cooperating";
-    case sim::GripperPhase::kReturning: return "returning";
-    case sim::GripperPhase::kFinalReturn: return "final_return";
-    case sim::GripperPhase::kDone: return "done";
-  }
-  return "?";
 }
 
 }  // namespace
@@ -71,10 +53,7 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
       controllers_(io.get_executor(), config, [this](const LookaheadResult& r) { on_lookahead(r); }),
       timer_(io),
       phase_(config.step_period()),
-      clock_(config.cell.dt),
-      read_ring_(kLatencyRing),
-      decide_ring_(kLatencyRing),
-      step_ring_(kLatencyRing) {
+      clock_(config.cell.dt) {
   bank_.set_handlers([this](std::size_t i, const p::StateReply& st, bool restarted) { on_link_up(i, st, restarted); },
                      [this](std::size_t i, std::error_code ec) { on_link_down(i, ec); },
                      [this] { on_reads_done(); });
@@ -92,30 +71,11 @@ std::string Cell::controller_name() const { return controllers_.name(); }
 void Cell::start() {
   bank_.start();
   if (auto row = record_.unfinished_job()) {
-    ActiveJob j;
-    j.id = row->id;
-    j.job = row->job();
-    j.seed = row->seed;
-    j.lb_steps = row->lb_steps;
-    j.predicted_steps = row->predicted_steps;
+    std::vector<int> lost_plates;
+    ActiveJob j = ActiveJob::resumed(*row, lost_plates);
     j.generation = ++job_generation_;
-    std::array<sim::PlateStatus, sim::kMaxPlates> plates{};
-    for (std::size_t i = 0; i < plates.size(); ++i)
-      plates[i] = i < j.job.size() ? sim::PlateStatus::kPending : sim::PlateStatus::kDone;
-    for (const auto& pr : row->plates) {
-      const auto idx = static_cast<std::size_t>(pr.index);
-      if (pr.status == "done") {
-        plates[idx] = sim::PlateStatus::kDone;
-        ++j.plates_done;
-        j.step = std::max(j.step, pr.done_step);
-      } else if (pr.status == "in_progress") {
-        // A plate in progress lost its programs with the restart: it is pending again, never done twice.
-        (void)record_.revert_plate(j.id, pr.index);
-      }
-    }
-    j.start.plates = plates;
-    j.start.plates_done = j.plates_done;
-    j.plates = plates;
+    // A plate in progress lost its programs with the restart: it is pending again, never done twice.
+    for (int plate : lost_plates) (void)record_.revert_plate(j.id, plate);
     // A restart never moves a robot by itself: the job waits, paused, for an operator's resume.
     if (auto ec = record_.note_restart(j.id, j.step))
       spdlog::error("job {}: cannot record the restart: {}", j.id, ec.message());
@@ -144,7 +104,7 @@ void Cell::schedule_tick() {
   if (next_tick_ < now) {
     // Late: run at once, do not try to catch up, but count the whole periods lost, so that a step
     // count read as a clock can be corrected for them.
-    late_periods_ += static_cast<std::uint64_t>((now - next_tick_) / period);
+    counters_.late_periods += static_cast<std::uint64_t>((now - next_tick_) / period);
     next_tick_ = now;
   }
   // While no plan step hangs on this tick's timing (no job stepping), a read is sent where it
@@ -161,7 +121,7 @@ void Cell::schedule_tick() {
 }
 
 void Cell::tick() {
-  if (bank_.read_all() == StationBank::ReadStart::kInFlight) ++overruns_;
+  if (bank_.read_all() == StationBank::ReadStart::kInFlight) ++counters_.overruns;
 }
 
 sim::CellState Cell::start_state() const {
@@ -183,11 +143,11 @@ sim::CellState Cell::start_state() const {
 
 void Cell::on_reads_done() {
   if (stopping_) return;
-  ++loop_steps_;
+  ++counters_.loop_steps;
   const std::uint32_t read_us = micros_since(bank_.read_started());
   last_read_us_ = read_us;
   histograms_.read_five.observe(static_cast<double>(read_us) * 1e-6);
-  read_ring_.add(read_us);
+  latency_.read_five.add(read_us);
   const auto dt_us = std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::llround(config_.cell.dt * 1e6)));
   for (std::size_t i = 0; i < sim::kAgentCount; ++i)
     if (bank_.read_ok()[i])
@@ -210,7 +170,7 @@ void Cell::on_reads_done() {
         // Until the enable is sent (one may be in flight), the trip is still to be reported.
         if (bank_.enable(i)) {
           if (mode_ == Mode::kRunning && was_operational_[i]) {
-            ++watchdog_recoveries_;
+            ++counters_.watchdog_recoveries;
             spdlog::warn("{}: found SAFE during the job (its watchdog tripped: the master was late); enabled again",
                          bank_.name(i));
             emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
@@ -250,8 +210,8 @@ StationTimes Cell::station_times() const {
 void Cell::record_step_timing(Clock::time_point decide_start) {
   const std::uint32_t decide_us = micros_since(decide_start);
   const std::uint32_t step_us = micros_since(bank_.read_started());
-  decide_ring_.add(decide_us);
-  step_ring_.add(step_us);
+  latency_.decide.add(decide_us);
+  latency_.step.add(step_us);
   histograms_.decide.observe(static_cast<double>(decide_us) * 1e-6);
   histograms_.step.observe(static_cast<double>(step_us) * 1e-6);
   last_step_ = {last_read_us_, decide_us, step_us};
@@ -289,7 +249,7 @@ void Cell::advance_job() {
   // The plan step for the commands of the stations' next step.
   const int elapsed = clock_.base_plan_step() + clock + 1 - j.cycle->plan_step();
   const CycleStep r = j.cycle->step(views, controller, elapsed);
-  catch_up_steps_ += static_cast<std::uint64_t>(r.caught_up);
+  counters_.catch_up_steps += static_cast<std::uint64_t>(r.caught_up);
   if (r.collision) {
     latch_fault("plan_collision", "the controller's step would bring a track under d_safe; nothing moved");
     return;
@@ -297,8 +257,8 @@ void Cell::advance_job() {
   for (std::size_t e = 0; e < r.event_count && job_ && mode_ == Mode::kRunning; ++e) on_event(r.events[e]);
   // A fault latched above (the record refusing a write) or the job's end stops the step here.
   if (!job_ || mode_ != Mode::kRunning) return;
-  if (r.held) ++held_steps_;
-  if (!r.advanced) ++plan_waits_;
+  if (r.held) ++counters_.held_steps;
+  if (!r.advanced) ++counters_.plan_waits;
   supervise(r);
   if (!job_ || mode_ != Mode::kRunning) return;
   dispatch(r.intents);
@@ -351,7 +311,7 @@ void Cell::on_event(const CycleEvent& event) {
         return;
       }
       ++j.plates_done;
-      ++plates_completed_;
+      ++counters_.plates_completed;
       j.in_progress_plate = -1;
       j.plates[static_cast<std::size_t>(event.plate)] = sim::PlateStatus::kDone;
       spdlog::info("job {}: plate {} done by G and {} at step {} ({}/{})", j.id, event.plate, wname, j.step,
@@ -377,7 +337,7 @@ void Cell::supervise(const CycleStep& r) {
     // What the plan did meanwhile, for whoever reads the log: held for a trailing station, or waiting.
     spdlog::warn("job {}: stalled at plan step {} (gripper {}, coop plate {}, welder {}): {} held and {} waiting "
                  "steps since the last plate event",
-                 j.id, s.step, to_string_phase(s.gripper_phase), s.coop_plate, s.coop_welder, v.held, v.waiting);
+                 j.id, s.step, to_string(s.gripper_phase), s.coop_plate, s.coop_welder, v.held, v.waiting);
     if (controllers_.can_fall_back()) {
       fall_back(why);
       j.progress.restart_count(j.step);
@@ -405,7 +365,7 @@ void Cell::supervise(const CycleStep& r) {
       break;
     case Verdict::kResync:  // twice in a row: re-base the plan on what the stations do
       j.resync = true;
-      ++resyncs_;
+      ++counters_.resyncs;
       break;
     case Verdict::kNotFollowing:
       latch_fault("not_following", "the plan waited " + std::to_string(v.lost_steps) + " steps for " + describe());
@@ -430,16 +390,16 @@ void Cell::dispatch(const std::array<StationIntent, sim::kAgentCount>& intents) 
   MoveTargets targets{};
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) targets[i] = intents[i].move_to;
   const TransitCheck transit = guard_.hold_in_transit(bank_.live(), targets);
-  transit_holds_ += static_cast<std::uint64_t>(transit.holds);
+  counters_.transit_holds += static_cast<std::uint64_t>(transit.holds);
   for (std::size_t w = 0; w < sim::kAgentCount; ++w)
     if (transit.stop[w]) bank_.link(w).call(p::StopRequest{}, [](std::error_code, p::Ack) {});
   for (std::size_t i = 0; i < sim::kAgentCount; ++i) {
     if (targets[i]) {
       const double speed = i == sim::kGripper ? config_.cell.gripper_speed : config_.cell.welder_speed;
-      ++moves_sent_;
+      ++counters_.moves_sent;
       bank_.link(i).call(p::MoveBaseRequest{*targets[i], speed}, [this, i](std::error_code ec, p::MoveBaseReply) {
         if (ec && !is_link_failure(ec) && ec != std::errc::operation_canceled) {
-          ++refused_commands_;
+          ++counters_.refused_commands;
           spdlog::debug("{}: move refused: {}", config_.stations[i].name, ec.message());
         }
       });
@@ -453,7 +413,7 @@ void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t p
   bank_.link(agent).call(p::RunProgramRequest{kind, plate_id},
                       [this, agent, kind, plate_id, gen](std::error_code ec, p::RunProgramReply) {
     if (!ec) return;
-    if (ec != std::errc::operation_canceled && !is_link_failure(ec)) ++refused_commands_;
+    if (ec != std::errc::operation_canceled && !is_link_failure(ec)) ++counters_.refused_commands;
     // Not started: sent again at the next step (SAFE for a moment, a lost link). Busy: the station
     // was still finishing something; sent again only while it shows no program early in the phase,
     // so a program is never run twice. A station that never starts it is named by supervise().
@@ -501,7 +461,7 @@ void Cell::finish_job(bool success) {
                predicted ? fmt::format("predicted {}, {:+.2f}%", j.predicted_steps, dev) : std::string("no prediction"));
   json ev = last_job_;
   ev["event"] = "job." + status;
-  if (success) ++jobs_completed_;
+  if (success) ++counters_.jobs_completed;
   job_.reset();
   mode_ = Mode::kIdle;
   if (!success) bank_.stop_all(false);
@@ -565,15 +525,8 @@ CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> s
   if (mode_ == Mode::kFault) return CommandReply::failure("a fault is latched: reset first");
   if (auto err = sim::check_job(job, config_.cell)) return CommandReply::failure("bad job: " + *err);
   if (auto why = bank_.not_ready_reason()) return CommandReply::failure("cannot start: " + *why);
-  ActiveJob j;
-  j.job = job;
-  j.seed = seed;
-  j.lb_steps = sim::lower_bound_steps(config_.cell, job);
-  j.generation = ++job_generation_;
-  for (std::size_t i = 0; i < j.start.plates.size(); ++i)
-    j.start.plates[i] = i < job.size() ? sim::PlateStatus::kPending : sim::PlateStatus::kDone;
-  j.plates = j.start.plates;
-  job_ = std::move(j);
+  job_ = ActiveJob::fresh(job, seed, config_.cell);
+  job_->generation = ++job_generation_;
   job_->start = start_state();
   std::int64_t id = 0;
   if (auto ec = record_.create_job(job, seed, job_->lb_steps, 0, controllers_.name(), id)) {
@@ -670,8 +623,8 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
   }
   mode_before_fault_ = mode_;
   mode_ = Mode::kFault;
-  ++faults_latched_;
-  ++faults_by_kind_[code];
+  ++counters_.faults_latched;
+  ++counters_.faults_by_kind[code];
   std::int64_t id = 0;
   const std::int64_t job = job_ ? job_->id : 0;
   checkpoint_stop();
@@ -739,18 +692,7 @@ std::array<Cell::RobotView, sim::kAgentCount> Cell::robots() const {
 }
 
 Cell::JobProgress Cell::job_progress() const noexcept {
-  JobProgress p;
-  if (!job_) return p;
-  const ActiveJob& a = *job_;
-  const int remaining = std::max(0, a.eta_makespan_steps - (a.cycle ? a.cycle->plan_step() : 0));
-  p.id = a.id;
-  p.plates_done = a.plates_done;
-  p.plates_total = static_cast<int>(a.job.size());
-  p.steps = a.step;
-  p.lb_steps = a.lb_steps;
-  p.predicted_steps = a.predicted_steps;
-  p.eta_s = remaining * config_.cell.dt / config_.time_scale;
-  return p;
+  return job_ ? job_->progress_figures(config_.cell.dt, config_.time_scale) : JobProgress{};
 }
 
 json Cell::status() const {
@@ -779,75 +721,23 @@ json Cell::status() const {
             {"dt", config_.cell.dt},
             {"robots", robots},
             {"last_job", last_job_},
-            {"latency", latency_json()}};
-  if (job_) {
-    const ActiveJob& a = *job_;
-    const int in_progress = a.in_progress_plate >= 0 ? 1 : 0;
-    const double step_s = config_.cell.dt;
-    const int remaining = std::max(0, a.eta_makespan_steps - (a.cycle ? a.cycle->plan_step() : 0));
-    const sim::CellState& plan = a.cycle ? a.cycle->state() : a.start;
-    json plates = json::array();
-    for (std::size_t p = 0; p < a.job.size(); ++p) {
-      const sim::PlateStatus ps = a.plates[p];  // as the stations confirmed them, not the plan's
-      const char* status = ps == sim::PlateStatus::kDone         ? "done"
-                           : ps == sim::PlateStatus::kInProgress ? "in_progress"
-                                                                 : "pending";
-      plates.push_back({{"y", a.job[p].y}, {"side", a.job[p].side}, {"status", status}});
-    }
-    j["job"] = {{"id", a.id},
-                {"plates_total", a.job.size()},
-                {"plates_done", a.plates_done},
-                {"plates_in_progress", in_progress},
-                {"plates_pending", static_cast<int>(a.job.size()) - a.plates_done - in_progress},
-                {"step", a.step},
-                {"plan_step", a.cycle ? a.cycle->plan_step() : 0},
-                {"planning", !a.cycle.has_value()},
-                {"lb_steps", a.lb_steps},
-                {"predicted_steps", a.predicted_steps},
-                {"eta_makespan_steps", a.eta_makespan_steps},
-                {"eta_s", remaining * step_s / config_.time_scale},
-                {"gripper_phase", to_string_phase(plan.gripper_phase)},
-                {"plates", plates}};
-  } else {
-    j["job"] = nullptr;
-  }
+            {"latency", latency_.to_json()}};
+  j["job"] = job_ ? job_->status_json(config_.cell.dt, config_.time_scale) : json(nullptr);
   if (!controllers_.fallback_reason().empty()) j["controller_fallback"] = controllers_.fallback_reason();
   return j;
 }
 
-json Cell::latency_json() const {
-  return {{"read_five", to_json(read_ring_.summary())},
-          {"decide", to_json(decide_ring_.summary())},
-          {"step", to_json(step_ring_.summary())}};
-}
-
 json Cell::metrics() const {
-  json faults = json::object();
-  for (const auto& [code, n] : faults_by_kind_) faults[code] = n;
-  return {{"loop_steps", loop_steps_},
-          {"loop_realtime_priority", loop_priority_},
-          {"overruns", overruns_},
-          {"late_periods", late_periods_},
-          {"transit_holds", transit_holds_},
-          {"shield_adjustments", shield_adjustments_},
-          {"watchdog_recoveries", watchdog_recoveries_},
-          {"refused_commands", refused_commands_},
-          {"moves_sent", moves_sent_},
-          {"plates_completed", plates_completed_},
-          {"jobs_completed", jobs_completed_},
-          {"faults_latched", faults_latched_},
-          {"faults_by_kind", faults},
-          {"lookaheads", controllers_.lookaheads()},
-          {"held_steps", held_steps_},
-          {"plan_waits", plan_waits_},
-          {"fallbacks", controllers_.fallbacks()},
-          {"catch_up_steps", catch_up_steps_},
-          {"resyncs", resyncs_},
-          {"step_phase", {{"known", phase_.known()},
-                          {"read_after_step_us", phase_.read_after_step_us()},
-                          {"spread_us", phase_.spread_us()}}},
-          {"links", bank_.links_json()},
-          {"latency", latency_json()}};
+  json m = counters_.to_json();
+  m["loop_realtime_priority"] = loop_priority_;
+  m["lookaheads"] = controllers_.lookaheads();
+  m["fallbacks"] = controllers_.fallbacks();
+  m["step_phase"] = {{"known", phase_.known()},
+                     {"read_after_step_us", phase_.read_after_step_us()},
+                     {"spread_us", phase_.spread_us()}};
+  m["links"] = bank_.links_json();
+  m["latency"] = latency_.to_json();
+  return m;
 }
 
 json Cell::history(int limit) {

@@ -262,7 +262,6 @@ std::string render_metrics(const MetricsSnapshot& s) {
   counter_from(w, c, "overruns", "hbeam_control_overruns_total", "Control ticks skipped because a step was still in flight.");
   counter_from(w, c, "late_periods", "hbeam_control_late_periods_total", "Control periods lost because a tick started late.");
   counter_from(w, c, "transit_holds", "hbeam_transit_holds_total", "Moves held for a step by the transit envelope check.");
-  counter_from(w, c, "shield_adjustments", "hbeam_shield_adjustments_total", "Steps whose actions the separation shield changed.");
   counter_from(w, c, "watchdog_recoveries", "hbeam_watchdog_recoveries_total", "Stations made operational again after their watchdog tripped.");
   counter_from(w, c, "refused_commands", "hbeam_commands_refused_total", "Station commands refused by the station.");
   counter_from(w, c, "moves_sent", "hbeam_moves_sent_total", "Base move commands sent.");

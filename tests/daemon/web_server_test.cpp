@@ -115,7 +115,6 @@ json fake_cell_metrics(std::uint64_t steps) {
   return {{"loop_steps", steps},
           {"overruns", 1},
           {"transit_holds", 2},
-          {"shield_adjustments", 3},
           {"watchdog_recoveries", 0},
           {"refused_commands", 0},
           {"moves_sent", 40},

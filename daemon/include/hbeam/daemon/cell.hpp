@@ -10,19 +10,17 @@
 #include <array>
 #include <cstdint>
 #include <functional>
-#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "hbeam/daemon/active_job.hpp"
+#include "hbeam/daemon/cell_counters.hpp"
 #include "hbeam/daemon/controller_selector.hpp"
 #include "hbeam/daemon/daemon_config.hpp"
-#include "hbeam/daemon/latency_ring.hpp"
 #include "hbeam/daemon/lookahead_worker.hpp"
-#include "hbeam/daemon/production_cycle.hpp"
-#include "hbeam/daemon/progress_supervisor.hpp"
 #include "hbeam/daemon/station_clock.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/daemon/prometheus.hpp"
@@ -112,15 +110,7 @@ class Cell {
   /// The robots as last read.
   [[nodiscard]] std::array<RobotView, sim::kAgentCount> robots() const;
   /// The active job's progress, all zero without one (for samples that must not allocate).
-  struct JobProgress {
-    std::int64_t id = 0;           ///< job id
-    int plates_done = 0;           ///< plates the stations confirmed done
-    int plates_total = 0;          ///< plates of the job
-    int steps = 0;                 ///< control steps so far (its makespan so far)
-    int lb_steps = 0;              ///< lower bound
-    int predicted_steps = 0;       ///< predicted at start
-    double eta_s = 0.0;            ///< wall seconds to the latest lookahead's end
-  };
+  using JobProgress = daemon::JobProgress;
   /// The active job's progress.
   [[nodiscard]] JobProgress job_progress() const noexcept;
   /// The latched fault ({"id", "code", "message"}), or null.
@@ -128,7 +118,7 @@ class Cell {
   /// The last finished job as status reports it ({"id", "status", "makespan_steps", ...}), or null.
   [[nodiscard]] const nlohmann::json& last_job() const noexcept { return last_job_; }
   /// The recent control step latency (quantiles of the last steps; sorts a copy: not every step).
-  [[nodiscard]] LatencyRing::Summary step_latency() const { return step_ring_.summary(); }
+  [[nodiscard]] LatencyRing::Summary step_latency() const { return latency_.step.summary(); }
   /// Wall time of one full control step: the five reads, then the decision and the dispatch.
   struct StepTiming {
     std::uint32_t read_us = 0;    ///< the five state reads, first sent to last answered
@@ -142,30 +132,9 @@ class Cell {
   /// Latency histograms of every step and station request since start (for /metrics).
   [[nodiscard]] const prometheus::CellHistograms& histograms() const noexcept { return histograms_; }
   /// Control steps run (cell time = steps * dt).
-  [[nodiscard]] std::uint64_t loop_steps() const noexcept { return loop_steps_; }
+  [[nodiscard]] std::uint64_t loop_steps() const noexcept { return counters_.loop_steps; }
 
  private:
-  struct ActiveJob {
-    std::int64_t id = 0;
-    sim::Job job;
-    std::optional<std::uint64_t> seed;
-    sim::CellState start;                   // the plan's first state
-    std::optional<ProductionCycle> cycle;   // made once the start prediction is in
-    std::array<sim::PlateStatus, sim::kMaxPlates> plates{};  // as the stations confirmed them
-    int plates_done = 0;
-    int in_progress_plate = -1;             // a plate started and not yet done (confirmed), or -1
-    int step = 0;                           // control steps of this job (cell time)
-    int lb_steps = 0;
-    int predicted_steps = 0;                // at start
-    int eta_makespan_steps = 0;             // latest lookahead
-    ProgressSupervisor progress;            // the pace checks: a lost station, a stall
-    bool resync = false;                    // re-base the plan on the stations at the next step
-    bool lookahead_due = false;             // a plate event: a fresh lookahead once the step is sent
-    std::chrono::steady_clock::time_point planning_since{};
-    std::chrono::steady_clock::time_point checkpointed_at{};
-    std::uint64_t generation = 0;
-  };
-
   void tick();
   void schedule_tick();
   void on_reads_done();
@@ -187,7 +156,6 @@ class Cell {
   void request_lookahead(bool at_start);
   void on_lookahead(const LookaheadResult& result);
   [[nodiscard]] sim::CellState start_state() const;
-  [[nodiscard]] nlohmann::json latency_json() const;
 
   boost::asio::io_context& io_;
   DaemonConfig config_;
@@ -207,34 +175,17 @@ class Cell {
   std::uint64_t job_generation_ = 0;
   nlohmann::json last_job_ = nullptr;
 
-  StationClock clock_;
-  std::array<bool, sim::kAgentCount> was_operational_{};  // read OPERATIONAL since it was last SAFE  // the job's cell time: the stations' clock, re-based when the plan did not step
+  StationClock clock_;  // the job's cell time: the stations' clock, re-based when the plan did not step
+  std::array<bool, sim::kAgentCount> was_operational_{};  // read OPERATIONAL since it was last SAFE
   bool stopping_ = false;
   EventSink events_;
 
   // Metrics.
-  std::uint64_t loop_steps_ = 0;
   int loop_priority_ = 0;  // SCHED_FIFO priority of the control thread, 0 when none
-  std::uint64_t overruns_ = 0;
-  std::uint64_t late_periods_ = 0;  // whole step periods lost because a tick started late
-  std::uint64_t transit_holds_ = 0;
-  std::uint64_t shield_adjustments_ = 0;
-  std::uint64_t watchdog_recoveries_ = 0;
-  std::uint64_t refused_commands_ = 0;
-  std::uint64_t moves_sent_ = 0;
-  std::uint64_t plates_completed_ = 0;
-  std::uint64_t jobs_completed_ = 0;
-  std::uint64_t faults_latched_ = 0;
-  std::uint64_t held_steps_ = 0;       // steps the policy's agents waited for a trailing station
-  std::uint64_t plan_waits_ = 0;       // steps the plan waited for a station that matched none of its states
-  std::uint64_t catch_up_steps_ = 0;   // plan steps taken for station steps that passed without a tick
-  std::uint64_t resyncs_ = 0;          // plans re-based on the stations after a wait
-  LatencyRing read_ring_;
-  LatencyRing decide_ring_;
-  LatencyRing step_ring_;
+  CellCounters counters_;
+  StepLatencies latency_;
   std::uint32_t last_read_us_ = 0;
   StepTiming last_step_{};
-  std::map<std::string, std::uint64_t, std::less<>> faults_by_kind_;
   std::function<void(const StepTiming&)> step_observer_;
 };
 

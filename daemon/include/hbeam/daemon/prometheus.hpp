@@ -108,7 +108,7 @@ struct ServerFigures {
 /// What the /metrics page is rendered from. Every part may be missing: its families are left out.
 struct MetricsSnapshot {
   /// Cell::metrics(). Keys read (a missing key leaves its family out):
-  ///   loop_steps, overruns, late_periods, transit_holds, shield_adjustments, watchdog_recoveries, refused_commands,
+  ///   loop_steps, overruns, late_periods, transit_holds, watchdog_recoveries, refused_commands,
   ///   moves_sent, plates_completed, jobs_completed, lookaheads            -> counters
   ///   faults_latched (unlabelled) or faults_by_kind {kind: n}            -> hbeam_faults_total
   ///   links[] {name, up, connects, failures}                              -> link gauges/counters
