@@ -10,6 +10,7 @@ hbeam_add_module(daemon
     src/cell.cpp
     src/active_job.cpp
     src/cell_counters.cpp
+    src/job_journal.cpp
     src/twin_server.cpp
     src/controller_selector.cpp
     src/latency_ring.cpp

@@ -53,7 +53,8 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
       controllers_(io.get_executor(), config, [this](const LookaheadResult& r) { on_lookahead(r); }),
       timer_(io),
       phase_(config.step_period()),
-      clock_(config.cell.dt) {
+      clock_(config.cell.dt),
+      journal_(record, station_names(config), config.cell.dt) {
   bank_.set_handlers([this](std::size_t i, const p::StateReply& st, bool restarted) { on_link_up(i, st, restarted); },
                      [this](std::size_t i, std::error_code ec) { on_link_down(i, ec); },
                      [this] { on_reads_done(); });
@@ -77,11 +78,7 @@ void Cell::start() {
     // A plate in progress lost its programs with the restart: it is pending again, never done twice.
     for (int plate : lost_plates) (void)record_.revert_plate(j.id, plate);
     // A restart never moves a robot by itself: the job waits, paused, for an operator's resume.
-    if (auto ec = record_.note_restart(j.id, j.step))
-      spdlog::error("job {}: cannot record the restart: {}", j.id, ec.message());
-    spdlog::warn("job {}: found unfinished in the record ({} of {} plates done); paused until job.resume", j.id,
-                 j.plates_done, j.job.size());
-    (void)record_.add_event(j.id, "job.restart", -1, json{{"plates_done", j.plates_done}}.dump());
+    journal_.job_restarted(j);
     job_ = std::move(j);
     mode_ = Mode::kPaused;
   }
@@ -173,7 +170,7 @@ void Cell::on_reads_done() {
             ++counters_.watchdog_recoveries;
             spdlog::warn("{}: found SAFE during the job (its watchdog tripped: the master was late); enabled again",
                          bank_.name(i));
-            emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
+            journal_.emit({{"event", "station.watchdog"}, {"station", bank_.name(i)}, {"job", job_ ? job_->id : 0}});
           }
           was_operational_[i] = false;
         }
@@ -269,8 +266,7 @@ void Cell::advance_job() {
   j.step = std::max(j.step, clock_.base_job_step() + clock + 1);
   if (Clock::now() - j.checkpointed_at >= kCheckpointEvery) {
     j.checkpointed_at = Clock::now();
-    if (auto ec = record_.record_job_progress(j.id, j.step))
-      spdlog::warn("job {}: cannot checkpoint its progress: {}", j.id, ec.message());
+    journal_.checkpoint(j, false);
   }
   if (j.lookahead_due || j.step / kLookaheadEverySteps != before / kLookaheadEverySteps) {
     j.lookahead_due = false;
@@ -289,24 +285,19 @@ void Cell::on_event(const CycleEvent& event) {
     j.lookahead_due = true;
   }
   switch (event.kind) {
-    case CycleEvent::Kind::kPlateStart: {
-      const std::string& wname = config_.stations[static_cast<std::size_t>(event.welder)].name;
-      if (auto ec = record_.start_plate(j.id, event.plate, config_.stations[sim::kGripper].name, wname, j.step)) {
+    case CycleEvent::Kind::kPlateStart:
+      if (auto ec = journal_.record_plate_start(j, event.plate, event.welder)) {
         latch_fault("record", "cannot record the start of plate " + std::to_string(event.plate) + ": " +
                                   ec.message());
         return;
       }
       j.in_progress_plate = event.plate;
       j.plates[static_cast<std::size_t>(event.plate)] = sim::PlateStatus::kInProgress;
-      (void)record_.add_event(j.id, "plate.start", event.plate, json{{"welder", wname}, {"step", j.step}}.dump());
-      emit({{"event", "plate.start"}, {"job", j.id}, {"plate", event.plate}, {"welder", wname}});
+      journal_.announce_plate_start(j, event.plate, event.welder);
       break;
-    }
-    case CycleEvent::Kind::kPlateDone: {
+    case CycleEvent::Kind::kPlateDone:
       // Committed before it is reported anywhere.
-      const std::string& wname = config_.stations[static_cast<std::size_t>(event.welder)].name;
-      if (auto ec = record_.finish_plate_with_event(j.id, event.plate, j.step,
-                                                    json{{"welder", wname}, {"step", j.step}}.dump())) {
+      if (auto ec = journal_.record_plate_done(j, event.plate, event.welder)) {
         latch_fault("record", "cannot record plate " + std::to_string(event.plate) + " done: " + ec.message());
         return;
       }
@@ -314,12 +305,8 @@ void Cell::on_event(const CycleEvent& event) {
       ++counters_.plates_completed;
       j.in_progress_plate = -1;
       j.plates[static_cast<std::size_t>(event.plate)] = sim::PlateStatus::kDone;
-      spdlog::info("job {}: plate {} done by G and {} at step {} ({}/{})", j.id, event.plate, wname, j.step,
-                   j.plates_done, j.job.size());
-      emit({{"event", "plate.done"}, {"job", j.id}, {"plate", event.plate}, {"welder", wname}, {"step", j.step},
-            {"plates_done", j.plates_done}, {"plates_total", j.job.size()}});
+      journal_.announce_plate_done(j, event.plate, event.welder);
       break;
-    }
     case CycleEvent::Kind::kJobDone:
       finish_job(true);
       break;
@@ -378,11 +365,7 @@ void Cell::supervise(const CycleStep& r) {
 void Cell::fall_back(const std::string& reason) {
   const std::string from = controllers_.fall_back(reason);
   if (job_ && job_->cycle) controllers_.active().reset(config_.cell, job_->job, job_->cycle->state());
-  const std::int64_t id = job_ ? job_->id : 0;
-  spdlog::warn("job {}: {}; the planner takes over from {} at step {}", id, reason, from, job_ ? job_->step : 0);
-  (void)record_.add_event(id, "controller.fallback", -1, json{{"from", from}, {"reason", reason}}.dump());
-  emit({{"event", "controller.fallback"}, {"job", id}, {"from", from}, {"to", controllers_.name()},
-        {"reason", reason}});
+  journal_.fallback(job_ ? job_->id : 0, job_ ? job_->step : 0, from, controllers_.name(), reason);
 }
 
 void Cell::dispatch(const std::array<StationIntent, sim::kAgentCount>& intents) {
@@ -430,43 +413,13 @@ void Cell::start_program(std::size_t agent, p::ProgramKind kind, std::uint32_t p
 }
 
 void Cell::finish_job(bool success) {
-  ActiveJob& j = *job_;
-  const std::string status = success ? "done" : "failed";
-  if (auto ec = record_.finish_job(j.id, status, j.step))
-    spdlog::error("job {}: cannot record its end: {}", j.id, ec.message());
-  // A job started without a prediction (the worker did not answer in time) has no error to show.
-  const bool predicted = j.predicted_steps > 0;
-  const double dev = predicted ? 100.0 * (static_cast<double>(j.step) - j.predicted_steps) / j.predicted_steps : 0.0;
-  // The record's makespan counts downtime and restarts too; report the same figure.
-  int makespan = j.step;
-  json truth = json::object();
-  if (auto row = record_.job(j.id)) {
-    makespan = row->makespan_steps > 0 ? row->makespan_steps : j.step;
-    truth = {{"active_steps", row->active_steps ? json(*row->active_steps) : json(nullptr)},
-             {"downtime_steps", row->downtime_steps ? json(*row->downtime_steps) : json(nullptr)},
-             {"restarts", row->restarts}};
-  }
-  last_job_ = {{"id", j.id},
-               {"status", status},
-               {"makespan_steps", makespan},
-               {"makespan_s", makespan * config_.cell.dt},
-               {"lb_steps", j.lb_steps},
-               {"predicted_steps", j.predicted_steps},
-               {"predicted_error_pct", predicted ? json(dev) : json(nullptr)},
-               {"plates", j.job.size()},
-               {"controller", controllers_.name()}};
-  last_job_.update(truth);
-  (void)record_.add_event(j.id, "job." + status, -1, last_job_.dump());
-  spdlog::info("job {} {}: makespan {} steps (LB {}, {})", j.id, status, j.step, j.lb_steps,
-               predicted ? fmt::format("predicted {}, {:+.2f}%", j.predicted_steps, dev) : std::string("no prediction"));
-  json ev = last_job_;
-  ev["event"] = "job." + status;
+  last_job_ = journal_.record_job_end(*job_, success, controllers_.name());
   if (success) ++counters_.jobs_completed;
   job_.reset();
   mode_ = Mode::kIdle;
   if (!success) bank_.stop_all(false);
   controllers_.restore_primary();  // the next job starts with the configured scheduler again
-  emit(std::move(ev));
+  journal_.announce_job_end(last_job_);
 }
 
 void Cell::request_lookahead(bool at_start) {
@@ -499,8 +452,6 @@ void Cell::begin_plan(const Prediction& prediction) {
   j.predicted_steps = prediction.makespan_steps;
   j.eta_makespan_steps = prediction.makespan_steps;
   j.progress.begin(j.step, prediction.next_event_step);
-  if (auto ec = record_.set_predicted_steps(j.id, j.predicted_steps))
-    spdlog::error("job {}: cannot record its prediction: {}", j.id, ec.message());
   try {
     j.cycle.emplace(config_.cell, j.job, j.start);
   } catch (const std::exception& e) {
@@ -511,13 +462,7 @@ void Cell::begin_plan(const Prediction& prediction) {
   // The job's steps are the stations' from the plan's first step: the clock's base is taken then
   // (a job started the moment the last ended would otherwise count from that job's base).
   clock_.restart();
-  if (j.predicted_steps > 0)
-    spdlog::info("job {}: predicted {} steps with the {} (LB {})", j.id, j.predicted_steps, controllers_.name(),
-                 j.lb_steps);
-  else
-    spdlog::info("job {}: started without a prediction with the {} (LB {})", j.id, controllers_.name(), j.lb_steps);
-  emit({{"event", "job.plan"}, {"job", j.id}, {"predicted_steps", j.predicted_steps},
-        {"controller", controllers_.name()}});
+  journal_.plan_begun(j, controllers_.name());
 }
 
 CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> seed) {
@@ -528,21 +473,19 @@ CommandReply Cell::start_job(const sim::Job& job, std::optional<std::uint64_t> s
   job_ = ActiveJob::fresh(job, seed, config_.cell);
   job_->generation = ++job_generation_;
   job_->start = start_state();
-  std::int64_t id = 0;
-  if (auto ec = record_.create_job(job, seed, job_->lb_steps, 0, controllers_.name(), id)) {
+  if (auto ec = journal_.create_job(*job_, controllers_.name())) {
     job_.reset();
     return CommandReply::failure("cannot record the job: " + ec.message());
   }
-  job_->id = id;
   // The plan starts when the start prediction is in (off this thread); its steps are the job's.
   job_->planning_since = Clock::now();
   request_lookahead(true);
   mode_ = Mode::kRunning;
-  (void)record_.add_event(id, "job.start", -1, job.to_json().dump());
-  spdlog::info("job {}: {} plates, LB {} steps, controller {}", id, job.size(), job_->lb_steps, controllers_.name());
-  emit({{"event", "job.start"}, {"job", id}, {"plates", job.size()}});
-  return CommandReply::success(
-      {{"job", id}, {"plates", job.size()}, {"lb_steps", job_->lb_steps}, {"controller", controllers_.name()}});
+  journal_.job_started(*job_, controllers_.name());
+  return CommandReply::success({{"job", job_->id},
+                                {"plates", job.size()},
+                                {"lb_steps", job_->lb_steps},
+                                {"controller", controllers_.name()}});
 }
 
 CommandReply Cell::pause() {
@@ -550,12 +493,7 @@ CommandReply Cell::pause() {
   mode_ = Mode::kPaused;
   bank_.stop_all(true);
   was_operational_.fill(false);  // sent to SAFE by the cell, not by a watchdog
-  checkpoint_stop();
-  // Persisted before it is acknowledged: a restart comes up paused too.
-  if (auto ec = record_.set_job_paused(job_->id, true, "pause"))
-    spdlog::error("job {}: cannot record the pause: {}", job_->id, ec.message());
-  (void)record_.add_event(job_->id, "job.pause", -1, "");
-  emit({{"event", "job.pause"}, {"job", job_->id}});
+  journal_.paused(*job_, "pause");
   return CommandReply::success();
 }
 
@@ -565,7 +503,7 @@ CommandReply Cell::resume() {
   if (mode_ == Mode::kIdle) return CommandReply::failure("no paused job");
   if (auto why = bank_.not_ready_reason()) return CommandReply::failure("cannot resume: " + *why);
   if (job_) {
-    if (auto ec = record_.set_job_paused(job_->id, false))
+    if (auto ec = journal_.record_resume(*job_))
       return CommandReply::failure("cannot record the resume: " + ec.message());
   }
   mode_ = Mode::kRunning;
@@ -583,8 +521,7 @@ CommandReply Cell::resume() {
     }
     // The pause is not a stall: counted afresh, the plan (which stood still) expecting what it did.
     job_->progress.begin(job_->step, job_->progress.next_event_expected());
-    (void)record_.add_event(job_->id, "job.resume", -1, "");
-    emit({{"event", "job.resume"}, {"job", job_->id}});
+    journal_.resumed(*job_);
   }
   return CommandReply::success();
 }
@@ -600,13 +537,11 @@ CommandReply Cell::reset() {
     if (!bank_.up(i)) return CommandReply::failure("cannot reset: the link to " + bank_.name(i) + " is down");
   }
   bank_.reset_faults();
-  if (auto ec = record_.clear_faults()) spdlog::error("cannot record the reset: {}", ec.message());
-  (void)record_.add_event(job_ ? job_->id : 0, "fault.reset", -1, fault_.dump());
-  fault_ = nullptr;
+  const json cleared = std::exchange(fault_, nullptr);
   // A job stays paused until resume; an idle cell is enabled again at once (it has nothing to move).
   mode_ = job_ ? Mode::kPaused : Mode::kIdle;
   if (mode_ == Mode::kIdle) bank_.enable_all();
-  emit({{"event", "fault.reset"}});
+  journal_.fault_reset(job_ ? job_->id : 0, cleared);
   return CommandReply::success({{"state", to_string(mode_)}});
 }
 
@@ -625,14 +560,10 @@ void Cell::latch_fault(const std::string& code, const std::string& message) {
   mode_ = Mode::kFault;
   ++counters_.faults_latched;
   ++counters_.faults_by_kind[code];
-  std::int64_t id = 0;
   const std::int64_t job = job_ ? job_->id : 0;
-  checkpoint_stop();
-  // The fault row and the job's stop in one transaction, before anything is acknowledged.
-  if (auto ec = record_.record_stop(job, code, message, id)) spdlog::error("cannot record the fault: {}", ec.message());
-  fault_ = {{"id", id}, {"code", code}, {"message", message}};
-  spdlog::error("FAULT {}: {}: all motion stopped", code, message);
-  emit({{"event", "fault"}, {"code", code}, {"message", message}, {"job", job}});
+  if (job_) journal_.checkpoint(*job_, true);
+  fault_ = journal_.record_fault(job, code, message);
+  journal_.announce_fault(job, code, message);
 }
 
 void Cell::on_link_up(std::size_t i, const p::StateReply& st, bool restarted) {
@@ -645,37 +576,23 @@ void Cell::on_link_up(std::size_t i, const p::StateReply& st, bool restarted) {
     latch_fault("station_fault", bank_.name(i) + ": " + std::string(p::to_string(st.fault)));
   // Only an idle cell enables a station that comes back: a job never restarts by itself.
   if (mode_ == Mode::kIdle && st.state == p::StationState::kSafe) (void)bank_.enable(i);
-  emit({{"event", "link.up"}, {"station", bank_.name(i)}});
+  journal_.emit({{"event", "link.up"}, {"station", bank_.name(i)}});
 }
 
 void Cell::on_link_down(std::size_t i, std::error_code ec) {
   const std::string& name = config_.stations[i].name;
   was_operational_[i] = false;
   phase_.forget(i);
-  emit({{"event", "link.down"}, {"station", name}, {"error", ec.message()}});
+  journal_.emit({{"event", "link.down"}, {"station", name}, {"error", ec.message()}});
   if (stopping_) return;
   // A lost link during a job may leave a robot moving: the whole cell stops.
   if (job_ && mode_ != Mode::kIdle) latch_fault("link_lost", name + ": " + ec.message());
 }
 
-void Cell::checkpoint_stop() {
-  // The step the job stopped at: the record counts active steps to it and downtime from it.
-  if (!job_) return;
-  if (auto ec = record_.record_job_progress(job_->id, job_->step))
-    spdlog::warn("job {}: cannot checkpoint its progress at the stop: {}", job_->id, ec.message());
-}
-
-void Cell::emit(json event) {
-  event["t"] = unix_now();
-  if (events_) events_(event);
-}
-
 void Cell::shutdown(std::function<void()> done) {
   // A job stopped by the shutdown waits for a resume after the restart (the record pauses it).
   if (job_ && mode_ == Mode::kRunning) {
-    checkpoint_stop();
-    if (auto ec = record_.set_job_paused(job_->id, true, "shutdown"))
-      spdlog::error("job {}: cannot record the shutdown stop: {}", job_->id, ec.message());
+    journal_.paused(*job_, "shutdown");
   }
   stopping_ = true;
   timer_.cancel();

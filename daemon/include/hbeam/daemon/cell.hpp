@@ -1,9 +1,10 @@
 #pragma once
 /// @file The cell: the coordinator of the control loop. Each step it reads the stations (StationBank),
 /// checks them (SafetyGuard), steps the job's plan (ProductionCycle, sim's Environment) with the
-/// controller deciding (ControllerSelector), sends what the plan asks, and keeps the job's record and
-/// the operator's commands. Everything runs on one io_context thread, which owns all of this state;
-/// the lookahead runs on its own worker.
+/// controller deciding (ControllerSelector), sends what the plan asks and carries out the operator's
+/// commands; the job is an ActiveJob, and JobJournal writes what happens to the record, the log and
+/// the events. Everything runs on one io_context thread, which owns all of this state; the lookahead
+/// runs on its own worker.
 
 #include "hbeam/daemon/station_bank.hpp"  // first: Asio headers
 
@@ -19,6 +20,7 @@
 #include "hbeam/daemon/active_job.hpp"
 #include "hbeam/daemon/cell_counters.hpp"
 #include "hbeam/daemon/controller_selector.hpp"
+#include "hbeam/daemon/job_journal.hpp"
 #include "hbeam/daemon/daemon_config.hpp"
 #include "hbeam/daemon/lookahead_worker.hpp"
 #include "hbeam/daemon/station_clock.hpp"
@@ -49,7 +51,7 @@ class Cell {
   /// Cell mode as status reports it.
   enum class Mode { kIdle, kRunning, kPaused, kFault };
   /// Receives events (plate done, fault, job done...) as JSON objects.
-  using EventSink = std::function<void(const nlohmann::json&)>;
+  using EventSink = JobJournal::EventSink;
 
   /// A cell whose stations are at endpoints (G, W1..W4), recording into record. Loads the model when
   /// config.model is set; when it cannot be used the planner decides (logged). Nothing runs before start().
@@ -64,7 +66,7 @@ class Cell {
   /// Stops the loop, sends stop and SAFE to every station, then calls done (within the deadlines).
   void shutdown(std::function<void()> done);
   /// Sets the event sink.
-  void set_event_sink(EventSink sink) { events_ = std::move(sink); }
+  void set_event_sink(EventSink sink) { journal_.set_sink(std::move(sink)); }
 
   /// Starts a job (checked against the cell's rules); refused while one is active.
   [[nodiscard]] CommandReply start_job(const sim::Job& job, std::optional<std::uint64_t> seed);
@@ -149,10 +151,8 @@ class Cell {
   void dispatch(const std::array<StationIntent, sim::kAgentCount>& intents);
   void start_program(std::size_t agent, protocol::ProgramKind kind, std::uint32_t plate_id);
   void latch_fault(const std::string& code, const std::string& message);
-  void checkpoint_stop();
   void on_link_up(std::size_t i, const protocol::StateReply& st, bool restarted);
   void on_link_down(std::size_t i, std::error_code ec);
-  void emit(nlohmann::json event);
   void request_lookahead(bool at_start);
   void on_lookahead(const LookaheadResult& result);
   [[nodiscard]] sim::CellState start_state() const;
@@ -176,9 +176,9 @@ class Cell {
   nlohmann::json last_job_ = nullptr;
 
   StationClock clock_;  // the job's cell time: the stations' clock, re-based when the plan did not step
+  JobJournal journal_;  // the record, the log and the events, in that order
   std::array<bool, sim::kAgentCount> was_operational_{};  // read OPERATIONAL since it was last SAFE
   bool stopping_ = false;
-  EventSink events_;
 
   // Metrics.
   int loop_priority_ = 0;  // SCHED_FIFO priority of the control thread, 0 when none
