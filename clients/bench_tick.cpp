@@ -32,13 +32,15 @@ namespace asio = boost::asio;
 
 constexpr const char* kTickUsage =
     "usage: hbeam-bench tick [--steps N] [--plates N] [--time-scale K] [--model FILE] [--realtime-priority N]\n"
-    "                        [--json]\n"
+    "                        [--no-full-sync] [--json]\n"
     "  --steps N       control steps to measure (default 2000)\n"
     "  --plates N      plates of each job run (default 8)\n"
     "  --time-scale K  station seconds per wall second (default 20: a 5 ms step period)\n"
     "  --model FILE    learned model (default models/rmappo.hbm when present, else the planner)\n"
     "  --realtime-priority N  the loop's and the stations' threads SCHED_FIFO at N, as hbeamd's\n"
-    "                  realtime_priority (default 0: normal priority)\n";
+    "                  realtime_priority (default 0: normal priority)\n"
+    "  --no-full-sync  the record with synchronous=NORMAL (hbeamd's db_full_sync false); by default FULL,\n"
+    "                  as hbeamd keeps it\n";
 
 struct TickOptions {
   std::size_t steps = 2000;
@@ -46,6 +48,7 @@ struct TickOptions {
   double time_scale = 20.0;
   std::string model;
   int realtime_priority = 0;
+  bool full_sync = true;
   bool json = false;
 };
 
@@ -79,6 +82,8 @@ int bench_tick_main(int argc, char** argv) {
         o.model = args.value();
       } else if (args.is("--realtime-priority")) {
         o.realtime_priority = args.whole<int>(0, hbeam::daemon::kMaxRealtimePriority);
+      } else if (args.is("--no-full-sync")) {
+        o.full_sync = false;
       } else if (args.is("--json")) {
         o.json = true;
       } else if (args.is("--help") || args.is("-h")) {
@@ -98,6 +103,7 @@ int bench_tick_main(int argc, char** argv) {
   cfg.time_scale = o.time_scale;
   cfg.model = o.model;
   cfg.realtime_priority = o.realtime_priority;
+  cfg.db_full_sync = o.full_sync;
   try {
     cfg.validate();
   } catch (const hbeam::daemon::ConfigError& e) {
@@ -137,7 +143,8 @@ int bench_tick_main(int argc, char** argv) {
   std::string controller;
   try {
     asio::io_context io;
-    hbeam::daemon::ProductionRecord record((dir / "bench.db").string(), false);
+    // As hbeamd keeps it: synchronous=FULL unless --no-full-sync (a plate or a checkpoint waits for the disk).
+    hbeam::daemon::ProductionRecord record((dir / "bench.db").string(), cfg.db_full_sync);
     hbeam::daemon::Cell cell(io, cfg, endpoints, record);
     controller = cell.controller_name();
     cell.set_step_observer([&](const hbeam::daemon::Cell::StepTiming& t) {
@@ -207,6 +214,7 @@ int bench_tick_main(int argc, char** argv) {
       {"late_periods", metrics.value("late_periods", 0)},
       {"watchdog_recoveries", metrics.value("watchdog_recoveries", 0)},
       {"station_catch_up_steps", catch_up},
+      {"db_full_sync", o.full_sync},
       {"realtime_priority", realtime},
       {"jobs", jobs},
       {"plates_per_job", o.plates},
