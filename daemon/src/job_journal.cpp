@@ -108,8 +108,9 @@ void JobJournal::announce_job_end(const json& last_job) {
 void JobJournal::fallback(std::int64_t job, int step, const std::string& from, const std::string& to,
                           const std::string& reason) {
   spdlog::warn("job {}: {}; the planner takes over from {} at step {}", job, reason, from, step);
-  (void)record_.add_event(job, "controller.fallback", -1, json{{"from", from}, {"reason", reason}}.dump());
-  emit({{"event", "controller.fallback"}, {"job", job}, {"from", from}, {"to", to}, {"reason", reason}});
+  (void)record_.add_event(job, "controller.fallback", -1,
+                          json{{"from", from}, {"reason", reason}, {"step", step}}.dump());
+  emit({{"event", "controller.fallback"}, {"job", job}, {"from", from}, {"to", to}, {"reason", reason}, {"step", step}});
 }
 
 void JobJournal::paused(const ActiveJob& j, const std::string& why) {

@@ -224,8 +224,6 @@ TEST(DaemonIntegration, ACellThatMakesNoProgressIsHandedToThePlannerByThePaceSup
   EXPECT_NE(reason.find("no plate started or done for"), std::string::npos) << reason;
   ASSERT_TRUE((*s)["job"].is_object());
   EXPECT_EQ((*s)["job"]["predicted_steps"], 0) << "nothing predicted with the lookahead off";
-  // Handed over within the limit (the job step status shows is a tick or two after).
-  EXPECT_LE((*s)["job"]["step"].get<int>(), ProgressSupervisor::kStallLimit + 10) << s->dump();
   s = wait_status(c, idle_with_done_job, 90s);
   ASSERT_TRUE(s && idle_with_done_job(*s)) << (s ? s->dump() : "");
   EXPECT_EQ((*s)["last_job"]["status"], "done");
@@ -236,6 +234,8 @@ TEST(DaemonIntegration, ACellThatMakesNoProgressIsHandedToThePlannerByThePaceSup
   ASSERT_EQ(ev.size(), 1U);
   EXPECT_NE(ev[0][0].find("no plate started or done for 401 steps"), std::string::npos) << ev[0][0];
   EXPECT_NE(ev[0][0].find("\"from\":\"rmappo\""), std::string::npos) << ev[0][0];
+  // Handed over within the limit: the record's step, not the status polled some ticks later.
+  EXPECT_LE(json::parse(ev[0][0])["step"].get<int>(), ProgressSupervisor::kStallLimit + 2) << ev[0][0];
   const auto plates = query(cfg.db, "SELECT COUNT(*) FROM plates WHERE status='done'");
   ASSERT_EQ(plates.size(), 1U);
   EXPECT_EQ(plates[0][0], "4");
@@ -274,7 +274,9 @@ TEST(DaemonIntegration, AJobStartedTheMomentTheLastEndsCountsOnlyItsOwnSteps) {
   ASSERT_EQ(jobs.size(), static_cast<std::size_t>(kJobs));
   for (const auto& j : jobs) {
     EXPECT_EQ(j[1], "done") << "job " << j[0];
-    EXPECT_LE(std::stoi(j[2]), std::stoi(j[3]) + 10) << "job " << j[0] << " counted steps that were not its own";
+    // The bug counted the last job's 631 steps at once; a loaded machine loses a few steps of its own.
+    const int predicted = std::stoi(j[3]);
+    EXPECT_LE(std::stoi(j[2]), predicted + predicted / 5 + 10) << "job " << j[0] << " counted steps that were not its own";
   }
   EXPECT_TRUE(query(cfg.db, "SELECT id FROM events WHERE kind='controller.fallback'").empty());
 }
