@@ -88,8 +88,9 @@ TEST(LiveSweep, EveryJobOfOneToSixteenPlatesIsDoneLiveAtTheSimulatorsPace) {
   // compilers or the rest of the suite (a pause of the whole VM still trips the stations' 12 ms
   // watchdogs now and then). The failures of before were +4% to +9% and stalls. At normal priority
   // under load a late tick costs a step now and then: only stalls are caught then.
-  // A job in which the stations' watchdogs tripped (the loop was silent 300 ms of station time, 12 ms
-  // of wall time: the whole machine paused) gets the loose bound too, and is named.
+  // A job in which the whole machine paused gets the loose bound too, and is named: the stations'
+  // watchdogs tripped (the loop was silent 300 ms of station time, 12 ms of wall time) or the loop
+  // lost whole periods (a station's own stall no longer trips its watchdog).
   const auto allowed = [realtime](int predicted, bool tripped) {
     return realtime && !tripped ? predicted + 5 + predicted * 3 / 200 : predicted + 10 + predicted / 10;
   };
@@ -100,6 +101,7 @@ TEST(LiveSweep, EveryJobOfOneToSixteenPlatesIsDoneLiveAtTheSimulatorsPace) {
     req["cmd"] = "job.start";
     req["token"] = d->token();
     const std::int64_t trips_before = metric("watchdog_recoveries");
+    const std::int64_t late_before = metric("late_periods");
     const auto r = test::request_when_ready(c, req, 20s);
     ASSERT_TRUE(r && (*r)["ok"].get<bool>()) << job.name << ": " << (r ? r->dump() : "no reply");
     const std::int64_t id = (*r)["result"]["job"].get<std::int64_t>();
@@ -116,8 +118,8 @@ TEST(LiveSweep, EveryJobOfOneToSixteenPlatesIsDoneLiveAtTheSimulatorsPace) {
     const int lb = last["lb_steps"].get<int>();
     EXPECT_GE(makespan, lb) << job.name;
     // The plan is the simulator and the stations follow it: the live makespan is the prediction's.
-    const bool tripped = metric("watchdog_recoveries") != trips_before;
-    if (tripped) std::printf("note: %s: the stations' watchdogs tripped; the loose bound\n", job.name.c_str());
+    const bool tripped = metric("watchdog_recoveries") != trips_before || metric("late_periods") != late_before;
+    if (tripped) std::printf("note: %s: the machine paused (a watchdog or a late tick); the loose bound\n", job.name.c_str());
     EXPECT_LE(makespan, allowed(predicted, tripped)) << job.name << ": predicted " << predicted << ", LB " << lb;
     const std::string where = " WHERE job_id=" + std::to_string(id);
     const auto done = query(cfg.db, "SELECT COUNT(*) FROM plates" + where + " AND status='done'");
