@@ -181,7 +181,8 @@ Daemon::Daemon(DaemonConfig config, bool handle_signals)
             if (request.is_null()) return reply({{"ok", false}, {"error", error}});
             reply(handle_control_request(*cell_, token_, request.dump(), origin));
           });
-        });
+        },
+        bd_seq_file_for(config_.db));
     const auto period = std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / config_.mqtt.sample_hz));
     mqtt_sampler_ = std::make_unique<TelemetryTicker>(io_, period, [this] { sample_for_mqtt(); });
   }

@@ -1,8 +1,15 @@
 #include "hbeam/daemon/mqtt_edge_node.hpp"
 
+#include <fcntl.h>
 #include <spdlog/spdlog.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
+#include <charconv>
+#include <filesystem>
+#include <system_error>
 
 #include "hbeam/daemon/cell.hpp"
 #include "hbeam/sparkplug/host_view.hpp"
@@ -27,6 +34,16 @@ const std::string* string_at(const json& j, const char* key) {
   const auto it = j.find(key);
   return it != j.end() && it->is_string() ? &it->get_ref<const std::string&>() : nullptr;
 }
+
+std::string errno_text() { return std::error_code(errno, std::generic_category()).message(); }
+
+// Closes fd on every path out.
+struct Fd {
+  int fd = -1;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
 
 std::int64_t integer_at(const json& j, const char* key) {
   if (!j.is_object()) return 0;
@@ -72,6 +89,66 @@ void fill_cell_sample(const Cell& cell, sp::CellSample& s) {
   }
 }
 
+std::string bd_seq_file_for(const std::string& db) {
+  // The record's own rule for a database in memory (production_record.cpp): nothing beside it to keep.
+  if (db.empty() || db == ":memory:") return {};
+  return db + ".bdseq";
+}
+
+StoredBdSeq load_bd_seq(const std::string& path) {
+  StoredBdSeq out;
+  Fd f{::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC)};
+  if (f.fd < 0) {
+    if (errno != ENOENT) out.error = "bdSeq file '" + path + "': cannot open: " + errno_text();
+    return out;
+  }
+  struct stat st {};
+  if (::fstat(f.fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    out.error = "bdSeq file '" + path + "': not a regular file";
+    return out;
+  }
+  char buf[16];
+  const ssize_t n = ::read(f.fd, buf, sizeof buf);
+  if (n < 0) {
+    out.error = "bdSeq file '" + path + "': cannot read: " + errno_text();
+    return out;
+  }
+  std::string_view text(buf, static_cast<std::size_t>(n));
+  if (!text.empty() && text.back() == '\n') text.remove_suffix(1);
+  unsigned value = 0;
+  const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), value);
+  if (text.empty() || ec != std::errc() || end != text.data() + text.size() || value > 255) {
+    out.error = "bdSeq file '" + path + "': corrupt (expected one number 0..255 and a newline, " +
+                std::to_string(n) + " bytes)";
+    return out;
+  }
+  out.last = static_cast<std::uint8_t>(value);
+  return out;
+}
+
+std::string save_bd_seq(const std::string& path, std::uint64_t bd_seq) {
+  const std::string tmp = path + ".tmp";
+  const std::string text = std::to_string(bd_seq % 256) + "\n";
+  {
+    Fd f{::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600)};
+    if (f.fd < 0) return "bdSeq file: cannot create '" + tmp + "': " + errno_text();
+    if (::write(f.fd, text.data(), text.size()) != static_cast<ssize_t>(text.size()))
+      return "bdSeq file: cannot write '" + tmp + "': " + errno_text();
+    if (::fsync(f.fd) != 0) return "bdSeq file: cannot fsync '" + tmp + "': " + errno_text();
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = errno_text();
+    (void)::unlink(tmp.c_str());
+    return "bdSeq file: cannot rename '" + tmp + "' to '" + path + "': " + why;
+  }
+  // The rename itself is durable once the folder's entry is.
+  std::string dir = std::filesystem::path(path).parent_path().string();
+  if (dir.empty()) dir = ".";
+  Fd d{::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)};
+  if (d.fd < 0 || ::fsync(d.fd) != 0) return "bdSeq file: cannot fsync the folder '" + dir + "': " + errno_text();
+  return {};
+}
+
 json plant_command_request(const sp::CellCommand& c, std::string& error) {
   json req = {{"cmd", c.cmd}};
   if (c.cmd == "estop") {
@@ -95,13 +172,29 @@ json plant_command_request(const sp::CellCommand& c, std::string& error) {
   return req;
 }
 
-MqttEdgeNode::MqttEdgeNode(const MqttConfig& config, const MqttCredentials& credentials, CommandRunner runner)
+MqttEdgeNode::MqttEdgeNode(const MqttConfig& config, const MqttCredentials& credentials, CommandRunner runner,
+                           std::string bd_seq_file)
     : config_(config),
       runner_(std::move(runner)),
       origin_("mqtt " + config.group + "/" + config.node),
+      bd_seq_file_(std::move(bd_seq_file)),
       node_(config.group, config.node, sp::cell_schema(), sp::ReportPolicy{config.min_interval}),
       values_(sp::initial_cell_values()) {
   values_.node[sp::kNodeKeepaliveS] = std::int64_t{config.keepalive_s};
+  // Sparkplug 3.0: a new process's first session continues the last one's bdSeq, so that a host tells
+  // them apart (and a late NDEATH of the old session does not kill the new one).
+  if (bd_seq_file_.empty()) {
+    spdlog::info("mqtt: the record is in memory: bdSeq is not kept across restarts (starts at 0)");
+  } else if (const StoredBdSeq stored = load_bd_seq(bd_seq_file_); stored.last) {
+    node_.set_next_bd_seq(*stored.last + 1U);
+    spdlog::info("mqtt: last bdSeq {} (from '{}'): this process's first session takes {}", *stored.last,
+                 bd_seq_file_, (*stored.last + 1U) % 256);
+  } else if (!stored.error.empty()) {
+    spdlog::error("mqtt: {}; starting at bdSeq 0 (a host may take this process's first session for the last "
+                  "one's until its next reconnect)", stored.error);
+  } else {
+    spdlog::info("mqtt: no '{}' yet: bdSeq starts at 0", bd_seq_file_);
+  }
   const BrokerAddress broker = parse_broker(config.broker, "mqtt.broker");
   mqtt::ClientOptions o;
   o.host = broker.host;
@@ -121,6 +214,7 @@ MqttEdgeNode::MqttEdgeNode(const MqttConfig& config, const MqttCredentials& cred
   h.will = [this]() -> std::optional<mqtt::Message> {
     auto will = to_mqtt(node_.begin_session());
     bd_seq_ = node_.bd_seq();
+    keep_bd_seq();  // before the CONNECT: a crash after it must not reuse this bdSeq
     return will;
   };
   h.connected = [this] { on_connected(); };
@@ -155,6 +249,19 @@ void MqttEdgeNode::offer(const sp::CellSample& sample) noexcept {
     slot_fresh_ = true;
   }
   client_->notify();
+}
+
+void MqttEdgeNode::keep_bd_seq() {
+  if (bd_seq_file_.empty()) return;
+  std::string error = save_bd_seq(bd_seq_file_, node_.bd_seq());
+  if (error.empty()) {
+    if (!bd_seq_save_error_.empty()) spdlog::info("mqtt: bdSeq {} kept in '{}' again", node_.bd_seq(), bd_seq_file_);
+  } else {
+    bd_seq_save_failures_.fetch_add(1, std::memory_order_relaxed);
+    if (error != bd_seq_save_error_)
+      spdlog::error("mqtt: {}; the edge node goes on, but after a restart bdSeq may repeat this process's", error);
+  }
+  bd_seq_save_error_ = std::move(error);
 }
 
 void MqttEdgeNode::on_connected() {
@@ -257,13 +364,12 @@ void MqttEdgeNode::on_message(const mqtt::Message& m) {
   std::string error;
   const auto received = node_.read_command(m.topic, m.payload, error);
   if (!received) return refuse("", error, "");
+  if (!received->device.empty()) return on_device_command(*received);
   if (received->rebirth) {
     spdlog::info("mqtt: {}/{}: rebirth requested", config_.group, config_.node);
     if (node_.born()) publish_birth();
   }
   if (received->metrics.empty()) return;
-  if (!received->device.empty())
-    return refuse("", "commands go to the edge node (NCMD), not to device " + received->device, "");
   const auto command = sp::read_cell_command(received->metrics, error);
   if (!command) return refuse("", error, "");
   const std::string& id = command->id;
@@ -301,6 +407,38 @@ void MqttEdgeNode::on_message(const mqtt::Message& m) {
           });
 }
 
+void MqttEdgeNode::on_device_command(const sp::ReceivedCommand& received) {
+  const std::string& device = received.device;
+  if (received.rebirth) {
+    device_rebirths_.fetch_add(1, std::memory_order_relaxed);
+    if (auto m = node_.rebirth_device(values_, device, sp::now_ms())) {
+      spdlog::info("mqtt: {}/{}: rebirth of device {} requested; DBIRTH", config_.group, config_.node, device);
+      (void)client_->publish(to_mqtt(std::move(*m)));
+    } else {
+      spdlog::info("mqtt: {}/{}: rebirth of device {} requested; none while it is offline or the node unborn",
+                   config_.group, config_.node, device);
+    }
+  }
+  if (received.metrics.empty()) return;
+  // A robot moves only as the cell's scheduler commands it: a write to a device metric is refused,
+  // never acted on. Its Command/Id, when given, names the answer.
+  std::string id;
+  std::string names;
+  for (const sp::Metric& m : received.metrics) {
+    if (const auto* s = std::get_if<std::string>(&m.value); s != nullptr && m.name == sp::cell_metric_name(sp::kCmdId)) {
+      id = *s;
+      continue;
+    }
+    names += (names.empty() ? "'" : ", '") + m.name + "'";
+  }
+  device_commands_refused_.fetch_add(1, std::memory_order_relaxed);
+  refuse(id,
+         "DCMD to device " + device + (names.empty() ? std::string() : " writing " + names) +
+             " refused: device metrics are read-only, robot motion is commanded by the cell's scheduler only "
+             "(plant commands go to the edge node: NCMD)",
+         "DCMD " + device);
+}
+
 json MqttEdgeNode::metrics() const {
   const mqtt::ClientCounters c = client_->counters();
   return {{"connected", c.connected},
@@ -312,9 +450,12 @@ json MqttEdgeNode::metrics() const {
           {"received", c.received},
           {"births", births_.load()},
           {"bd_seq", bd_seq_.load()},
+          {"bd_seq_save_failures", bd_seq_save_failures_.load()},
           {"commands", commands_received_.load()},
           {"commands_refused", commands_refused_.load()},
-          {"commands_duplicate", commands_duplicate_.load()}};
+          {"commands_duplicate", commands_duplicate_.load()},
+          {"device_commands_refused", device_commands_refused_.load()},
+          {"device_rebirths", device_rebirths_.load()}};
 }
 
 }  // namespace hbeam::daemon

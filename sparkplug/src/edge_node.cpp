@@ -57,7 +57,7 @@ EdgeNode::EdgeNode(std::string group, std::string node, NodeSchema schema, Repor
   for (const auto& d : schema_.devices) {
     if (!valid_id(d.id) || !devices.insert(d.id).second)
       throw std::invalid_argument("sparkplug: device id '" + d.id + "' bad or repeated");
-    std::set<std::string, std::less<>> dn;
+    std::set<std::string, std::less<>> dn{std::string(kDeviceRebirthMetric)};
     for (const auto& m : d.metrics)
       if (m.name.empty() || !dn.insert(m.name).second)
         throw std::invalid_argument("sparkplug: device " + d.id + " metric '" + m.name + "' empty or repeated");
@@ -69,6 +69,7 @@ EdgeNode::EdgeNode(std::string group, std::string node, NodeSchema schema, Repor
     device_alias0_.push_back(next);
     next += d.metrics.size();
   }
+  device_rebirth_alias0_ = next;
   device_state_.resize(schema_.devices.size());
   device_born_.assign(schema_.devices.size(), false);
 }
@@ -86,7 +87,8 @@ OutMessage EdgeNode::make(MessageType type, std::string_view device, Payload pay
 }
 
 OutMessage EdgeNode::begin_session() {
-  if (session_started_) bd_seq_ = (bd_seq_ + 1) % 256;
+  bd_seq_ = next_bd_seq_;
+  next_bd_seq_ = static_cast<std::uint8_t>(bd_seq_ + 1);
   session_started_ = true;
   born_ = false;
   return death();
@@ -108,6 +110,8 @@ OutMessage EdgeNode::device_birth(std::size_t d, const std::vector<MetricValue>&
   p.timestamp = ts;
   const auto& defs = schema_.devices[d].metrics;
   for (std::size_t i = 0; i < defs.size(); ++i) p.metrics.push_back(birth_metric(device_alias(d, i), defs[i], values[i], ts));
+  p.metrics.push_back(birth_metric(device_rebirth_alias(d),
+                                   MetricDef{std::string(kDeviceRebirthMetric), DataType::kBoolean, 0, false}, false, ts));
   device_state_[d].last = values;
   device_born_[d] = true;
   return make(MessageType::kDBirth, schema_.devices[d].id, std::move(p));
@@ -197,6 +201,18 @@ std::vector<OutMessage> EdgeNode::report(const NodeValues& values, std::uint64_t
   return out;
 }
 
+std::optional<OutMessage> EdgeNode::rebirth_device(const NodeValues& values, std::string_view device,
+                                                   std::uint64_t ts) {
+  check_values(values);
+  if (!born_) return std::nullopt;
+  for (std::size_t d = 0; d < schema_.devices.size(); ++d) {
+    if (schema_.devices[d].id != device) continue;
+    if (!values.device_online[d] || !device_born_[d]) return std::nullopt;
+    return device_birth(d, values.devices[d], ts);
+  }
+  return std::nullopt;
+}
+
 std::optional<OutMessage> EdgeNode::report_now(const NodeValues& values, const std::vector<std::size_t>& which,
                                                std::uint64_t ts) {
   check_values(values);
@@ -250,13 +266,16 @@ std::optional<ReceivedCommand> EdgeNode::read_command(std::string_view topic, st
         }
       } else if (a >= device_alias0_[device] && a < device_alias0_[device] + schema_.devices[device].metrics.size()) {
         m.name = schema_.devices[device].metrics[a - device_alias0_[device]].name;
+      } else if (a == device_rebirth_alias(device)) {
+        m.name = std::string(kDeviceRebirthMetric);
       }
       if (m.name.empty()) {
         error = "unknown metric alias " + std::to_string(a);
         return std::nullopt;
       }
     }
-    if (device == schema_.devices.size() && m.name == kRebirthMetric) {
+    const std::string_view rebirth = device == schema_.devices.size() ? kRebirthMetric : kDeviceRebirthMetric;
+    if (m.name == rebirth) {
       if (const auto* b = std::get_if<bool>(&m.value)) cmd.rebirth = cmd.rebirth || *b;
       continue;
     }

@@ -77,6 +77,55 @@ TEST(SparkplugEdgeNode, AliasesAreUniqueAcrossTheNodeAndItsDevices) {
   for (std::size_t i = 0; i < kCellMetricCount; ++i) EXPECT_TRUE(seen.insert(node.node_alias(i)).second);
   for (std::size_t d = 0; d < kRobotDevices.size(); ++d)
     for (std::size_t i = 0; i < kRobotMetricCount; ++i) EXPECT_TRUE(seen.insert(node.device_alias(d, i)).second);
+  for (std::size_t d = 0; d < kRobotDevices.size(); ++d) EXPECT_TRUE(seen.insert(node.device_rebirth_alias(d)).second);
+}
+
+TEST(SparkplugEdgeNode, ANewProcessContinuesTheLastProcesssBdSeqAndWrapsAt256) {
+  // What hbeamd does with the bdSeq it kept: the first session of the new process takes the next one.
+  EdgeNode node("plant", "cell-1", small_schema());
+  node.set_next_bd_seq(255);
+  EXPECT_EQ(bd_seq_of(node.begin_session()), 255);
+  EXPECT_EQ(node.bd_seq(), 255U);
+  EXPECT_EQ(bd_seq_of(node.birth(small_values("idle", 0.0, 1.0), 1)[0]), 255);
+  node.session_lost();
+  EXPECT_EQ(bd_seq_of(node.begin_session()), 0);  // 255 + 1 mod 256
+  EXPECT_EQ(bd_seq_of(node.birth(small_values("idle", 0.0, 1.0), 2)[0]), 0);
+  EdgeNode next("plant", "cell-1", small_schema());
+  next.set_next_bd_seq(256 + 7);
+  EXPECT_EQ(bd_seq_of(next.begin_session()), 7);
+}
+
+TEST(SparkplugEdgeNode, ADeviceRebirthRequestRepublishesThatDevicesBirthAlone) {
+  EdgeNode node("g", "n", small_schema());
+  (void)node.begin_session();
+  EXPECT_FALSE(node.rebirth_device(small_values("idle", 0, 1.0), "G", 1));  // not born
+  const auto birth = node.birth(small_values("idle", 0, 1.0), 1);
+  ASSERT_EQ(birth.size(), 2U);
+  // The DBIRTH offers Device Control/Rebirth (Boolean false) after the device's own metrics.
+  const Payload db = payload_of(birth[1]);
+  ASSERT_EQ(db.metrics.size(), 2U);
+  EXPECT_EQ(db.metrics[1].name, kDeviceRebirthMetric);
+  EXPECT_EQ(db.metrics[1].alias, node.device_rebirth_alias(0));
+  EXPECT_EQ(db.metrics[1].datatype, DataType::kBoolean);
+  EXPECT_EQ(std::get<bool>(db.metrics[1].value), false);
+
+  const auto again = node.rebirth_device(small_values("idle", 0, 2.5), "G", 2);
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->topic, "spBv1.0/g/DBIRTH/n/G");
+  const Payload p = payload_of(*again);
+  EXPECT_EQ(p.seq, 2U);  // the session's seq goes on: no NBIRTH, bdSeq unchanged
+  ASSERT_EQ(p.metrics.size(), 2U);
+  EXPECT_EQ(p.metrics[0].name, "Y");
+  EXPECT_EQ(std::get<double>(p.metrics[0].value), 2.5);
+  // The birth is the new baseline: nothing to report by exception after it.
+  EXPECT_TRUE(node.report(small_values("idle", 0, 2.5), 3, Clock::now()).empty());
+  EXPECT_FALSE(node.rebirth_device(small_values("idle", 0, 2.5), "W9", 4));  // no such device
+  (void)node.report(small_values("idle", 0, 2.5, false), 5, Clock::now());   // DDEATH
+  EXPECT_FALSE(node.rebirth_device(small_values("idle", 0, 2.5, false), "G", 6));
+
+  NodeSchema clash = small_schema();
+  clash.devices[0].metrics.push_back({std::string(kDeviceRebirthMetric), DataType::kBoolean, 0.0, false});
+  EXPECT_THROW(EdgeNode("g", "n", clash), std::invalid_argument);
 }
 
 TEST(SparkplugEdgeNode, SeqWrapsAfter255) {
@@ -202,6 +251,46 @@ TEST(SparkplugEdgeNode, ReadsCommandsByNameOrAliasAndTheRebirthRequest) {
   EXPECT_FALSE(node.read_command("spBv1.0/g/NCMD/other", msg.payload, error));
   EXPECT_FALSE(node.read_command("spBv1.0/g/NDATA/n", msg.payload, error));
   EXPECT_FALSE(node.read_command(msg.topic, "\xff\xff", error));
+}
+
+TEST(SparkplugEdgeNode, ReadsADeviceCommandsRebirthByNameOrAliasAndKeepsItsWrites) {
+  EdgeNode node("g", "n", cell_schema());
+  std::string error;
+  Metric by_alias;
+  by_alias.alias = node.device_rebirth_alias(2);
+  by_alias.value = true;
+  for (const Metric& m : {by_alias, by_name(std::string(kDeviceRebirthMetric), true)}) {
+    const OutMessage msg = command(node, {m}, "W2");
+    EXPECT_EQ(msg.topic, "spBv1.0/g/DCMD/n/W2");
+    const auto cmd = node.read_command(msg.topic, msg.payload, error);
+    ASSERT_TRUE(cmd) << error;
+    EXPECT_TRUE(cmd->rebirth);
+    EXPECT_EQ(cmd->device, "W2");
+    EXPECT_TRUE(cmd->metrics.empty());
+  }
+  // A write to a device metric comes out as a metric (the daemon refuses it); another device's rebirth
+  // alias names nothing of this one; Node Control/Rebirth is not a device's.
+  Metric y;
+  y.alias = node.device_alias(2, kRobotY);
+  y.value = 3.0;
+  OutMessage msg = command(node, {y}, "W2");
+  auto cmd = node.read_command(msg.topic, msg.payload, error);
+  ASSERT_TRUE(cmd) << error;
+  EXPECT_FALSE(cmd->rebirth);
+  ASSERT_EQ(cmd->metrics.size(), 1U);
+  EXPECT_EQ(cmd->metrics[0].name, "Y");
+  Metric other = by_alias;
+  other.alias = node.device_rebirth_alias(1);
+  msg = command(node, {other}, "W2");
+  EXPECT_FALSE(node.read_command(msg.topic, msg.payload, error));
+  msg = command(node, {by_name(std::string(kRebirthMetric), true)}, "W2");
+  cmd = node.read_command(msg.topic, msg.payload, error);
+  ASSERT_TRUE(cmd) << error;
+  EXPECT_FALSE(cmd->rebirth);
+  EXPECT_EQ(cmd->metrics.size(), 1U);
+  msg = command(node, {by_alias}, "W7");
+  EXPECT_FALSE(node.read_command(msg.topic, msg.payload, error));
+  EXPECT_NE(error.find("W7"), std::string::npos) << error;
 }
 
 TEST(SparkplugCellCommand, ExactlyOneCommandWithTheRightTypes) {

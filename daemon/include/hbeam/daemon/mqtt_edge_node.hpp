@@ -12,6 +12,7 @@
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <unordered_map>
 
@@ -32,6 +33,21 @@ void fill_cell_sample(const Cell& cell, sparkplug::CellSample& sample);
 /// or an error reply naming what is wrong with it. origin names it in the log.
 [[nodiscard]] nlohmann::json plant_command_request(const sparkplug::CellCommand& command, std::string& error);
 
+/// Where the edge node keeps its last bdSeq across restarts: "<db>.bdseq" beside the production record;
+/// empty (not kept) for a record in memory.
+[[nodiscard]] std::string bd_seq_file_for(const std::string& db);
+
+/// A bdSeq read back from its file.
+struct StoredBdSeq {
+  std::optional<std::uint8_t> last;  ///< the last session's bdSeq, when the file held one
+  std::string error;                 ///< why not, empty when the file is simply not there (a first start)
+};
+/// Reads the file bd_seq_file_for() names: one decimal 0..255 and a newline; anything else is an error.
+[[nodiscard]] StoredBdSeq load_bd_seq(const std::string& path);
+/// Writes bd_seq to path atomically (a temporary beside it, fsync, rename, fsync of the folder), so a
+/// crash leaves the old value or the new one; the error naming what failed, empty on success.
+[[nodiscard]] std::string save_bd_seq(const std::string& path, std::uint64_t bd_seq);
+
 /// The edge node.
 class MqttEdgeNode {
  public:
@@ -42,8 +58,12 @@ class MqttEdgeNode {
   using CommandRunner =
       std::function<void(const sparkplug::CellCommand& command, const std::string& origin, Reply reply)>;
 
-  /// An edge node for config (enabled), with credentials when given. Nothing connects before start().
-  MqttEdgeNode(const MqttConfig& config, const MqttCredentials& credentials, CommandRunner runner);
+  /// An edge node for config (enabled), with credentials when given, keeping its bdSeq in bd_seq_file
+  /// (bd_seq_file_for(); empty: not kept, every process starts at 0). A missing, unreadable or corrupt
+  /// file is logged and the node starts at bdSeq 0; nothing of it stops the daemon. Nothing connects
+  /// before start().
+  MqttEdgeNode(const MqttConfig& config, const MqttCredentials& credentials, CommandRunner runner,
+               std::string bd_seq_file = {});
   ~MqttEdgeNode();
   MqttEdgeNode(const MqttEdgeNode&) = delete;
   MqttEdgeNode& operator=(const MqttEdgeNode&) = delete;
@@ -56,7 +76,8 @@ class MqttEdgeNode {
   void offer(const sparkplug::CellSample& sample) noexcept;
 
   /// Counters for status and /metrics: connected, connects, connect_failures, disconnects, published,
-  /// dropped, received, births, bd_seq, commands, commands_refused, commands_duplicate.
+  /// dropped, received, births, bd_seq, bd_seq_save_failures, commands, commands_refused (device
+  /// commands_refused among them), commands_duplicate, device_rebirths.
   [[nodiscard]] nlohmann::json metrics() const;
 
  private:
@@ -71,6 +92,8 @@ class MqttEdgeNode {
     Outcome outcome;
   };
 
+  void keep_bd_seq();
+  void on_device_command(const sparkplug::ReceivedCommand& received);
   void on_connected();
   void on_message(const mqtt::Message& m);
   void on_wake();
@@ -83,12 +106,14 @@ class MqttEdgeNode {
   MqttConfig config_;
   CommandRunner runner_;
   std::string origin_;
+  std::string bd_seq_file_;
   // MQTT thread only.
   sparkplug::EdgeNode node_;
   sparkplug::NodeValues values_;
   sparkplug::CellSample taken_;  // the slot's copy, read outside the lock
   bool have_sample_ = false;
   bool birth_due_ = false;
+  std::string bd_seq_save_error_;  // the last failure to keep bdSeq, logged once until it changes
   std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
   std::chrono::steady_clock::time_point heartbeat_at_{};  // the last Node/Uptime s sent
   std::unordered_map<std::string, Outcome> commands_;  // by id: idempotency
@@ -104,6 +129,9 @@ class MqttEdgeNode {
   std::atomic<std::uint64_t> commands_refused_{0};
   std::atomic<std::uint64_t> commands_duplicate_{0};
   std::atomic<std::uint64_t> bd_seq_{0};
+  std::atomic<std::uint64_t> bd_seq_save_failures_{0};
+  std::atomic<std::uint64_t> device_commands_refused_{0};
+  std::atomic<std::uint64_t> device_rebirths_{0};
   std::unique_ptr<mqtt::Client> client_;  // last: its thread uses everything above
 };
 

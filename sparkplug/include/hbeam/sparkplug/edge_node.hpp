@@ -19,6 +19,9 @@ namespace hbeam::sparkplug {
 inline constexpr std::string_view kBdSeqMetric = "bdSeq";
 /// The name of the rebirth request metric.
 inline constexpr std::string_view kRebirthMetric = "Node Control/Rebirth";
+/// The name of a device's rebirth request metric (in its DBIRTH; a DCMD setting it true asks for that
+/// device's DBIRTH again).
+inline constexpr std::string_view kDeviceRebirthMetric = "Device Control/Rebirth";
 
 /// Sparkplug's message sequence: 0 at NBIRTH, then +1 mod 256 on every message of the node.
 class SeqCounter {
@@ -46,7 +49,7 @@ struct MetricDef {
   bool urgent = false;                 ///< a change is reported at once, not held by the rate cap
 };
 
-/// One device and its metrics.
+/// One device and its metrics (Device Control/Rebirth is added by EdgeNode).
 struct DeviceDef {
   std::string id;                 ///< device id (topic part)
   std::vector<MetricDef> metrics; ///< its metrics
@@ -81,21 +84,26 @@ struct OutMessage {
 
 /// What a command message asked for, after the node's own metrics (rebirth) were taken out.
 struct ReceivedCommand {
-  bool rebirth = false;          ///< Node Control/Rebirth = true
+  bool rebirth = false;          ///< Node Control/Rebirth = true (NCMD), Device Control/Rebirth = true (DCMD)
   std::vector<Metric> metrics;   ///< the other metrics, with names resolved from aliases
   std::string device;            ///< the device of a DCMD, empty for NCMD
 };
 
 /// An edge node. Metric aliases are fixed at construction (1, 2, ... over the node's metrics, then each
-/// device's), unique across the node and its devices as the specification asks.
+/// device's, then each device's Device Control/Rebirth), unique across the node and its devices as the
+/// specification asks.
 class EdgeNode {
  public:
   /// Throws std::invalid_argument on a bad id, a duplicate name or a schema with no metrics.
   EdgeNode(std::string group, std::string node, NodeSchema schema, ReportPolicy policy = {});
 
-  /// A new MQTT session: advances bdSeq (0 for the first) and returns the NDEATH to register as its
-  /// will (QoS 1, not retained). The node is unborn until birth().
+  /// A new MQTT session: takes the next bdSeq (0 for the first, unless set_next_bd_seq() said otherwise;
+  /// then +1 mod 256 each session) and returns the NDEATH to register as its will (QoS 1, not
+  /// retained). The node is unborn until birth().
   [[nodiscard]] OutMessage begin_session();
+  /// The bdSeq the next begin_session() takes (mod 256): the previous process's last one + 1, so that a
+  /// host tells this process's sessions from the last one's across a restart.
+  void set_next_bd_seq(std::uint64_t next) noexcept { next_bd_seq_ = static_cast<std::uint8_t>(next); }
   /// NBIRTH (seq 0, bdSeq, Rebirth = false, every node metric with name, alias and type), then a DBIRTH
   /// for each online device. Also what a rebirth request is answered with (same bdSeq).
   [[nodiscard]] std::vector<OutMessage> birth(const NodeValues& values, std::uint64_t timestamp_ms);
@@ -103,6 +111,10 @@ class EdgeNode {
   /// offline, DBIRTH for one back. Empty before birth. now is the rate cap's clock.
   [[nodiscard]] std::vector<OutMessage> report(const NodeValues& values, std::uint64_t timestamp_ms,
                                                std::chrono::steady_clock::time_point now);
+  /// The DBIRTH of the device with this id again (a Device Control/Rebirth), with its current values;
+  /// nullopt before birth, for an unknown device or one offline (its DDEATH stands).
+  [[nodiscard]] std::optional<OutMessage> rebirth_device(const NodeValues& values, std::string_view device,
+                                                         std::uint64_t timestamp_ms);
   /// An NDATA with just these node metrics (by index), now, whatever the deadbands and the rate cap
   /// (a command's result). values holds them. nullopt before birth.
   [[nodiscard]] std::optional<OutMessage> report_now(const NodeValues& values, const std::vector<std::size_t>& which,
@@ -131,6 +143,10 @@ class EdgeNode {
   [[nodiscard]] std::uint64_t device_alias(std::size_t device, std::size_t index) const noexcept {
     return device_alias0_[device] + index;
   }
+  /// The alias of a device's Device Control/Rebirth.
+  [[nodiscard]] std::uint64_t device_rebirth_alias(std::size_t device) const noexcept {
+    return device_rebirth_alias0_ + device;
+  }
   /// The schema.
   [[nodiscard]] const NodeSchema& schema() const noexcept { return schema_; }
   /// The group id.
@@ -157,7 +173,9 @@ class EdgeNode {
   std::uint64_t rebirth_alias_ = 0;
   std::uint64_t node_alias0_ = 0;
   std::vector<std::uint64_t> device_alias0_;
+  std::uint64_t device_rebirth_alias0_ = 0;  // device d's Device Control/Rebirth: this + d
   std::uint64_t bd_seq_ = 0;
+  std::uint8_t next_bd_seq_ = 0;
   bool session_started_ = false;
   bool born_ = false;
   SeqCounter seq_;
