@@ -31,6 +31,7 @@ function(hbeam_mqtt_test name)
 endfunction()
 
 hbeam_mqtt_test(test_mqtt
+  bd_seq_file_test.cpp
   mqtt_client_test.cpp
   mqtt_config_test.cpp
   mqtt_edge_node_test.cpp

@@ -32,11 +32,13 @@ struct BrokerUser {
   std::string acl;       ///< its ACL lines ("topic readwrite spBv1.0/#"), one per line
 };
 
-/// The users every broker test knows. cell: the Sparkplug namespace; fleet: reads it, writes NCMD and
-/// its STATE; viewer: reads births only and may write nothing.
+/// The users every broker test knows. cell: the Sparkplug namespace; fleet: reads it, writes NCMD, DCMD
+/// and its STATE; viewer: reads births only and may write nothing.
 inline std::vector<BrokerUser> default_users() {
   return {{"cell", "cell-pass", "topic readwrite spBv1.0/#"},
-          {"fleet", "fleet-pass", "topic read spBv1.0/#\ntopic write spBv1.0/+/NCMD/+\ntopic write spBv1.0/STATE/+"},
+          {"fleet", "fleet-pass",
+           "topic read spBv1.0/#\ntopic write spBv1.0/+/NCMD/+\ntopic write spBv1.0/+/DCMD/+/+\n"
+           "topic write spBv1.0/STATE/+"},
           {"viewer", "viewer-pass", "topic read spBv1.0/+/NBIRTH/+"}};
 }
 

@@ -1,16 +1,20 @@
 // hbeamd as a Sparkplug B edge node against Debian's mosquitto: the birth/data/death sequence (also
 // decoded by Python's protobuf), rebirth, a broker killed mid-job, a broker down or refusing, hbeamd
-// SIGKILLed, and commands from the plant (NCMD): idempotent, token-checked, refused while the stations
-// are down, and out of reach of a client the ACL does not allow.
+// SIGKILLed, bdSeq kept across a restart (and a bdSeq file corrupt or unwritable), commands from the
+// plant (NCMD): idempotent, token-checked, refused while the stations are down, and out of reach of a
+// client the ACL does not allow; DCMD: a write to a robot refused, a device rebirth honoured.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "hbeam/daemon/mqtt_edge_node.hpp"
 #include "hbeam/sparkplug/cell_metrics.hpp"
 #include "hbeam/sparkplug/edge_node.hpp"
+#include "hbeam/sparkplug/host_view.hpp"
 #include "hbeamd_process.hpp"
 #include "mqtt_test_support.hpp"
 #include "running_daemon.hpp"
@@ -47,6 +51,21 @@ DaemonConfig cell_config(const TempDir& dir, const MosquittoBroker& broker, cons
   c.mqtt.backoff_max = 500ms;
   c.db_full_sync = false;
   return c;
+}
+
+// hbeamd as a process (--emulate) on record db, edge node `node` of the test group on broker.
+std::vector<std::string> hbeamd_args(const TempDir& dir, const MosquittoBroker& broker, const std::string& node,
+                                     const std::string& db) {
+  return {"--emulate", "--time-scale", "20", "--status-port", "0", "--twin-port", "0", "--web-port", "0",
+          "--db", db, "--token-file", dir.file("token"), "--mqtt", broker.address(), "--mqtt-group", kGroup,
+          "--mqtt-node", node, "--mqtt-credentials", write_credentials(dir, "cell:cell-pass")};
+}
+
+std::string file_text(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
 }
 
 // The births of node, in order.
@@ -87,12 +106,14 @@ std::int64_t start_job(std::uint16_t status_port, const std::string& token, int 
   return (*r)["result"]["job"].get<std::int64_t>();
 }
 
-// An NCMD to node, as the plant's host application would send it.
-Message ncmd(const std::string& node, std::vector<sp::Metric> metrics, bool retain = false) {
+// An NCMD to node (or a DCMD to one of its devices), as the plant's host application would send it.
+Message ncmd(const std::string& node, std::vector<sp::Metric> metrics, bool retain = false,
+             const std::string& device = {}) {
   sp::Payload p;
   p.timestamp = sp::now_ms();
   p.metrics = std::move(metrics);
-  return Message{sp::make_topic(MessageType::kNCmd, kGroup, node), sp::encode(p), 1, retain};
+  const MessageType type = device.empty() ? MessageType::kNCmd : MessageType::kDCmd;
+  return Message{sp::make_topic(type, kGroup, node, device), sp::encode(p), 1, retain};
 }
 
 sp::Metric named(std::string name, sp::MetricValue v) {
@@ -350,12 +371,7 @@ TEST_F(SparkplugCell, ABrokerDownOrRefusingChangesNoJob) {
 
 TEST_F(SparkplugCell, ASigkilledHbeamdsWillIsItsNdeathWithTheBirthsBdSeq) {
   TempDir tmp;
-  const std::string cred = write_credentials(tmp, "cell:cell-pass");
-  daemon::test::HbeamdProcess p({"--emulate", "--time-scale", "20", "--status-port", "0", "--twin-port", "0",
-                                 "--web-port", "0", "--db", tmp.file("record.db"), "--token-file", tmp.file("token"),
-                                 "--mqtt", broker_->address(), "--mqtt-group", kGroup, "--mqtt-node", "cell-9",
-                                 "--mqtt-credentials", cred},
-                                tmp.file("hbeamd.log"));
+  daemon::test::HbeamdProcess p(hbeamd_args(tmp, *broker_, "cell-9", tmp.file("record.db")), tmp.file("hbeamd.log"));
   ASSERT_TRUE(wait_births("cell-9", 1)) << p.log();
   p.signal(SIGKILL);
   EXPECT_TRUE(p.wait_exit(5s));
@@ -363,6 +379,115 @@ TEST_F(SparkplugCell, ASigkilledHbeamdsWillIsItsNdeathWithTheBirthsBdSeq) {
       << broker_->log();
   const auto seen = fleet_->seen();
   EXPECT_EQ(bd_seq(of_type(seen, MessageType::kNDeath, "cell-9")[0]), bd_seq(births(seen, "cell-9")[0]));
+}
+
+TEST_F(SparkplugCell, ARestartedHbeamdContinuesItsBdSeqSoThatALateDeathOfTheLastRunKillsNothing) {
+  TempDir tmp;
+  const std::string db = tmp.file("record.db");
+  const auto args = hbeamd_args(tmp, *broker_, "cell-s", db);
+  auto death_with = [&](std::int64_t bd) {
+    return fleet_->wait(
+        [&](const auto& seen) {
+          for (const auto& s : of_type(seen, MessageType::kNDeath, "cell-s"))
+            if (bd_seq(s) == bd) return true;
+          return false;
+        },
+        10s);
+  };
+  {
+    daemon::test::HbeamdProcess p(args, tmp.file("hbeamd-1.log"));
+    ASSERT_TRUE(wait_births("cell-s", 1)) << p.log();
+    p.signal(SIGTERM);  // a clean stop: its NDEATH published before the disconnect
+    EXPECT_EQ(p.wait_exit(20s), 0) << p.log();
+    EXPECT_NE(p.log().find("bdSeq starts at 0"), std::string::npos) << p.log();
+  }
+  ASSERT_TRUE(death_with(0)) << broker_->log();  // a new record: the first session's bdSeq is 0
+  {
+    // The same record: the new process's first session takes the last one's bdSeq + 1, and so does
+    // the will it registers (delivered by the broker when this one is SIGKILLed).
+    daemon::test::HbeamdProcess p(args, tmp.file("hbeamd-2.log"));
+    ASSERT_TRUE(wait_births("cell-s", 2)) << p.log();
+    EXPECT_NE(p.log().find("last bdSeq 0"), std::string::npos) << p.log();
+    p.signal(SIGKILL);
+    EXPECT_TRUE(p.wait_exit(5s));
+  }
+  ASSERT_TRUE(death_with(1)) << broker_->log();
+  const auto seen = fleet_->seen();
+  const auto nb = births(seen, "cell-s");
+  ASSERT_EQ(nb.size(), 2U);
+  EXPECT_EQ(bd_seq(nb[0]), 0);
+  EXPECT_EQ(bd_seq(nb[1]), 1);
+  EXPECT_EQ(file_text(daemon::bd_seq_file_for(db)), "1\n");
+  // Every death is one of the two sessions' (the first run's clean NDEATH, and under load maybe the
+  // broker's copy of its will too, if the disconnect did not finish in time: the same bdSeq).
+  std::vector<Seen> old_deaths;
+  std::optional<Seen> new_death;
+  for (const auto& d : of_type(seen, MessageType::kNDeath, "cell-s")) {
+    ASSERT_TRUE(bd_seq(d) == 0 || bd_seq(d) == 1) << bd_seq(d);
+    if (bd_seq(d) == 0) old_deaths.push_back(d);
+    if (bd_seq(d) == 1) new_death = d;
+  }
+  ASSERT_TRUE(new_death);
+
+  // A host that gets the first run's NDEATH only after the second run's NBIRTH (they are different
+  // topics: MQTT does not order them) keeps the new session alive; the second run's NDEATH ends it.
+  sp::HostView host(kGroup);
+  (void)host.on_message(nb[0].message.topic, nb[0].message.payload, 1);
+  (void)host.on_message(nb[1].message.topic, nb[1].message.payload, 2);
+  for (const auto& d : old_deaths) (void)host.on_message(d.message.topic, d.message.payload, 3);
+  EXPECT_TRUE(host.nodes().at("cell-s").online);
+  EXPECT_EQ(host.nodes().at("cell-s").bd_seq, 1);
+  (void)host.on_message(new_death->message.topic, new_death->message.payload, 4);
+  EXPECT_FALSE(host.nodes().at("cell-s").online);
+  EXPECT_EQ(host.nodes().at("cell-s").died_ms, 4U);
+}
+
+TEST_F(SparkplugCell, ACorruptOrUnwritableBdSeqFileIsLoggedAndTheCellRunsFromBdSeqZero) {
+  for (const bool unwritable : {false, true}) {
+    SCOPED_TRACE(unwritable ? "a directory where the file goes" : "a corrupt file");
+    TempDir tmp;
+    const std::string db = tmp.file("record.db");
+    const std::string file = daemon::bd_seq_file_for(db);
+    const std::string node = unwritable ? "cell-u" : "cell-z";
+    if (unwritable) {
+      std::filesystem::create_directory(file);
+    } else {
+      std::ofstream(file) << "seventeen\n";
+    }
+    daemon::test::HbeamdProcess p(hbeamd_args(tmp, *broker_, node, db), tmp.file("hbeamd.log"));
+    ASSERT_TRUE(wait_births(node, 1)) << p.log();
+    EXPECT_EQ(bd_seq(births(fleet_->seen(), node)[0]), 0);
+    const std::string log = p.log();
+    EXPECT_NE(log.find(unwritable ? "not a regular file" : "corrupt"), std::string::npos) << log;
+    EXPECT_NE(log.find("starting at bdSeq 0"), std::string::npos) << log;
+    if (unwritable) {
+      EXPECT_NE(log.find("cannot rename"), std::string::npos) << log;
+    }
+    // The daemon runs: its status port answers and a job from it is done.
+    const auto port = p.status_port(10s);
+    ASSERT_TRUE(port) << log;
+    const std::int64_t job = start_job(*port, daemon::read_secret_file(tmp.file("token"), "token"), 1, 5);
+    LineClient c;
+    ASSERT_TRUE(c.connect(*port));
+    const auto metrics = daemon::test::request_when_ready(c, {{"cmd", "metrics"}}, 10s);
+    ASSERT_TRUE(metrics);
+    const nlohmann::json& m = (*metrics)["result"]["mqtt"];
+    EXPECT_EQ(m["bd_seq"], 0);
+    if (unwritable) {
+      EXPECT_GE(m["bd_seq_save_failures"].get<int>(), 1) << m;
+    } else {
+      EXPECT_EQ(m["bd_seq_save_failures"], 0) << m;
+      EXPECT_EQ(file_text(file), "0\n");  // the corrupt value replaced by this session's
+    }
+    if (job > 0) {
+      EXPECT_TRUE(daemon::test::wait_status(
+          c, [&](const nlohmann::json& s) { return s["last_job"].is_object() && s["last_job"]["id"] == job; }, 90s));
+    } else {
+      ADD_FAILURE() << "no job started\n" << p.log();
+    }
+    p.signal(SIGTERM);
+    EXPECT_EQ(p.wait_exit(20s), 0) << p.log();
+  }
 }
 
 TEST_F(SparkplugCell, ACommandStartsAJobOnceWhateverItsCopies) {
@@ -519,6 +644,76 @@ TEST_F(SparkplugCell, AClientOutsideTheAclCanNeitherCommandNorReadWhatItHides) {
   EXPECT_GE(c.counters().connect_failures, 1U);
   EXPECT_EQ(c.counters().connects, 0U);
   c.stop();
+}
+
+TEST_F(SparkplugCell, ADcmdWritingARobotIsRefusedNeverActedOnAndADeviceRebirthRepublishesItsBirth) {
+  TempDir tmp;
+  daemon::test::HbeamdProcess p(hbeamd_args(tmp, *broker_, "cell-m", tmp.file("record.db")), tmp.file("hbeamd.log"));
+  ASSERT_TRUE(wait_births("cell-m", 1)) << p.log();
+  ASSERT_TRUE(wait_devices("cell-m", 5)) << p.log();
+  const auto port = p.status_port(10s);
+  ASSERT_TRUE(port);
+  LineClient c;
+  ASSERT_TRUE(c.connect(*port));
+  const auto before = daemon::test::request_when_ready(c, {{"cmd", "status"}}, 10s);
+  ASSERT_TRUE(before);
+  std::map<std::string, std::uint64_t> w1;
+  for (const auto& s : of_type(fleet_->seen(), MessageType::kDBirth, "cell-m"))
+    if (s.topic->device == "W1") w1 = aliases(*s.payload);
+  ASSERT_EQ(w1.count("Target Y"), 1U);
+
+  // A write to W1's metrics, by name with a command id and by alias without one: refused, answered.
+  fleet_->publish(ncmd("cell-m", {named("Y", 5.0), named("Command/Id", std::string("dcmd-1"))}, false, "W1"));
+  sp::Metric target;
+  target.alias = w1.at("Target Y");
+  target.value = 9.0;
+  fleet_->publish(ncmd("cell-m", {target}, false, "W1"));
+  ASSERT_TRUE(fleet_->wait([](const auto& seen) { return !results_for(seen, "cell-m", "dcmd-1").empty(); }, 10s));
+  const Result by_name = results_for(fleet_->seen(), "cell-m", "dcmd-1")[0];
+  EXPECT_FALSE(by_name.ok);
+  for (const char* part : {"DCMD to device W1", "'Y'", "read-only", "scheduler"})
+    EXPECT_NE(by_name.result.find(part), std::string::npos) << part << " in " << by_name.result;
+  ASSERT_TRUE(fleet_->wait([](const auto& seen) { return !results_for(seen, "cell-m", "").empty(); }, 10s));
+  const Result by_alias = results_for(fleet_->seen(), "cell-m", "")[0];
+  EXPECT_FALSE(by_alias.ok);
+  EXPECT_NE(by_alias.result.find("'Target Y'"), std::string::npos) << by_alias.result;
+
+  // Device Control/Rebirth: W2's DBIRTH again, in the same session (no NBIRTH, seq going on).
+  fleet_->publish(ncmd("cell-m", {named(std::string(sp::kDeviceRebirthMetric), true)}, false, "W2"));
+  auto w2_births = [](const std::vector<Seen>& seen) {
+    std::size_t n = 0;
+    for (const auto& s : of_type(seen, MessageType::kDBirth, "cell-m")) n += s.topic->device == "W2" ? 1U : 0U;
+    return n;
+  };
+  ASSERT_TRUE(fleet_->wait([&](const auto& seen) { return w2_births(seen) >= 2; }, 10s)) << p.log();
+  const auto seen = fleet_->seen();
+  EXPECT_EQ(births(seen, "cell-m").size(), 1U);
+  sp::HostView host(kGroup);
+  for (const auto& s : seen)
+    if (s.topic && s.topic->node == "cell-m") {
+      EXPECT_FALSE(host.on_message(s.message.topic, s.message.payload, 1).rebirth);
+    }
+  EXPECT_EQ(host.nodes().at("cell-m").seq_gaps, 0U);
+  EXPECT_TRUE(host.nodes().at("cell-m").devices.at("W2").online);
+
+  // Nothing moved and nothing started; the refusals are counted and logged with their origin.
+  const auto after = daemon::test::request_when_ready(c, {{"cmd", "status"}}, 10s);
+  ASSERT_TRUE(after);
+  EXPECT_EQ((*after)["result"]["state"], "idle");
+  for (std::size_t i = 0; i < sp::kRobotDevices.size(); ++i)
+    EXPECT_EQ((*after)["result"]["robots"][i]["target_y"], (*before)["result"]["robots"][i]["target_y"]) << i;
+  EXPECT_TRUE(daemon::test::query(tmp.file("record.db"), "SELECT id FROM jobs").empty());
+  const auto metrics = daemon::test::request_when_ready(c, {{"cmd", "metrics"}}, 10s);
+  ASSERT_TRUE(metrics);
+  const nlohmann::json& m = (*metrics)["result"]["mqtt"];
+  EXPECT_EQ(m["device_commands_refused"], 2) << m;
+  EXPECT_EQ(m["commands_refused"], 2) << m;
+  EXPECT_EQ(m["device_rebirths"], 1) << m;
+  EXPECT_EQ(m["commands"], 3) << m;
+  const std::string log = p.log();
+  EXPECT_NE(log.find("DCMD W1 from mqtt plant/cell-m (command dcmd-1): refused"), std::string::npos) << log;
+  EXPECT_NE(log.find("DCMD W1 from mqtt plant/cell-m (command without id): refused"), std::string::npos) << log;
+  EXPECT_NE(log.find("rebirth of device W2 requested"), std::string::npos) << log;
 }
 
 TEST(SparkplugTls, OverTlsTheCellVerifiesTheBrokerAndRefusesAnotherOne) {
