@@ -433,9 +433,8 @@ void MqttEdgeNode::on_device_command(const sp::ReceivedCommand& received) {
   }
   device_commands_refused_.fetch_add(1, std::memory_order_relaxed);
   refuse(id,
-         "DCMD to device " + device + (names.empty() ? std::string() : " writing " + names) +
-             " refused: device metrics are read-only, robot motion is commanded by the cell's scheduler only "
-             "(plant commands go to the edge node: NCMD)",
+         "device " + device + " is read-only" + (names.empty() ? std::string() : " (DCMD writing " + names + ")") +
+             ": robot motion is commanded by the cell's scheduler only; plant commands go to the edge node (NCMD)",
          "DCMD " + device);
 }
 

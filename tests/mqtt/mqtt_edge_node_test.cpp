@@ -671,7 +671,7 @@ TEST_F(SparkplugCell, ADcmdWritingARobotIsRefusedNeverActedOnAndADeviceRebirthRe
   ASSERT_TRUE(fleet_->wait([](const auto& seen) { return !results_for(seen, "cell-m", "dcmd-1").empty(); }, 10s));
   const Result by_name = results_for(fleet_->seen(), "cell-m", "dcmd-1")[0];
   EXPECT_FALSE(by_name.ok);
-  for (const char* part : {"DCMD to device W1", "'Y'", "read-only", "scheduler"})
+  for (const char* part : {"device W1 is read-only", "(DCMD writing 'Y')", "scheduler", "NCMD"})
     EXPECT_NE(by_name.result.find(part), std::string::npos) << part << " in " << by_name.result;
   ASSERT_TRUE(fleet_->wait([](const auto& seen) { return !results_for(seen, "cell-m", "").empty(); }, 10s));
   const Result by_alias = results_for(fleet_->seen(), "cell-m", "")[0];
