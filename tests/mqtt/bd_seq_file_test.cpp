@@ -24,14 +24,14 @@ std::string contents(const std::string& path) {
 
 void write(const std::string& path, const std::string& text) { std::ofstream(path) << text; }
 
-TEST(BdSeqFile, LivesBesideTheRecordAndNotForARecordInMemory) {
+TEST(MqttBdSeqFile, LivesBesideTheRecordAndNotForARecordInMemory) {
   EXPECT_EQ(bd_seq_file_for("/var/lib/hbeam/hbeam.db"), "/var/lib/hbeam/hbeam.db.bdseq");
   EXPECT_EQ(bd_seq_file_for("hbeam.db"), "hbeam.db.bdseq");
   EXPECT_EQ(bd_seq_file_for(":memory:"), "");
   EXPECT_EQ(bd_seq_file_for(""), "");
 }
 
-TEST(BdSeqFile, SavedAtomicallyAndReadBack) {
+TEST(MqttBdSeqFile, SavedAtomicallyAndReadBack) {
   TempDir dir;
   const std::string path = dir.file("record.db.bdseq");
   const StoredBdSeq none = load_bd_seq(path);  // a first start: no value, no error
@@ -53,7 +53,7 @@ TEST(BdSeqFile, SavedAtomicallyAndReadBack) {
   EXPECT_EQ(st.st_mode & 0777, 0600U);
 }
 
-TEST(BdSeqFile, ACorruptFileIsAnErrorNamingIt) {
+TEST(MqttBdSeqFile, ACorruptFileIsAnErrorNamingIt) {
   TempDir dir;
   const std::string path = dir.file("record.db.bdseq");
   for (const std::string& text : std::vector<std::string>{"", "\n", "abc\n", "256\n", "-1\n", "12 13\n", "7\n\n", "0x10\n",
@@ -69,7 +69,7 @@ TEST(BdSeqFile, ACorruptFileIsAnErrorNamingIt) {
   EXPECT_EQ(load_bd_seq(path).last, 42);
 }
 
-TEST(BdSeqFile, ADirectoryASymlinkOrAnUnwritableFolderIsAnErrorNotAThrow) {
+TEST(MqttBdSeqFile, ADirectoryASymlinkOrAnUnwritableFolderIsAnErrorNotAThrow) {
   TempDir dir;
   // A directory where the file should be: neither read nor replaced.
   const std::string as_dir = dir.file("a.db.bdseq");
