@@ -322,7 +322,10 @@ std::string render_metrics(const MetricsSnapshot& s) {
     counter_from(w, s.mqtt, "received", "hbeam_mqtt_received_total", "MQTT messages received (commands).");
     counter_from(w, s.mqtt, "births", "hbeam_mqtt_births_total", "NBIRTH sets published (each session, each rebirth).");
     counter_from(w, s.mqtt, "commands", "hbeam_mqtt_commands_total", "NCMD and DCMD messages received.");
-    counter_from(w, s.mqtt, "commands_refused", "hbeam_mqtt_commands_refused_total", "Plant commands refused before the control protocol (bad, retained, no id).");
+    counter_from(w, s.mqtt, "commands_refused", "hbeam_mqtt_commands_refused_total", "Plant commands refused before the control protocol (bad, retained, no id, a DCMD write).");
+    counter_from(w, s.mqtt, "device_commands_refused", "hbeam_mqtt_device_commands_refused_total", "DCMD writes to a robot's metrics refused: the cell's scheduler alone moves the robots.");
+    counter_from(w, s.mqtt, "device_rebirths", "hbeam_mqtt_device_rebirths_total", "DBIRTHs published again on a Device Control/Rebirth.");
+    counter_from(w, s.mqtt, "bd_seq_save_failures", "hbeam_mqtt_bd_seq_save_failures_total", "Times the bdSeq file beside the record could not be written.");
     counter_from(w, s.mqtt, "commands_duplicate", "hbeam_mqtt_commands_duplicate_total", "Plant commands whose id was seen: answered again, not run.");
   }
   return w.text();
