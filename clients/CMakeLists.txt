@@ -35,7 +35,10 @@ if(HBEAM_BUILD_BENCHMARKS)
   target_sources(hbeam-bench PRIVATE bench_fanout.cpp)
   # history: the same in-process hbeamd on a long record, with clients paging through its history.
   target_sources(hbeam-bench PRIVATE bench_history.cpp)
-  target_link_libraries(hbeam-bench PRIVATE hbeam::daemon)
+  # mqtt: the edge node's figures (messages/s, state change to subscriber, the step with and without
+  # publishing) on an in-process hbeamd and Debian's mosquitto.
+  target_sources(hbeam-bench PRIVATE bench_mqtt.cpp)
+  target_link_libraries(hbeam-bench PRIVATE hbeam::daemon hbeam::mqtt hbeam::sparkplug nlohmann_json::nlohmann_json)
 endif()
 
 # hbeamctl: the operator's JSON-lines client of hbeamd (hbeam::clients' LineClient: no station library,
@@ -66,10 +69,3 @@ add_executable(hbeam-fleet hbeam_fleet_main.cpp)
 target_link_libraries(hbeam-fleet PRIVATE hbeam::clients hbeam::mqtt hbeam::sparkplug hbeam::daemon nlohmann_json::nlohmann_json
                                           hbeam::options)
 
-if(HBEAM_BUILD_BENCHMARKS)
-  # hbeam-bench-mqtt: the edge node's figures (messages/s, state change to subscriber, the step with and
-  # without publishing) on an in-process hbeamd and Debian's mosquitto.
-  add_executable(hbeam-bench-mqtt bench_mqtt.cpp)
-  target_link_libraries(hbeam-bench-mqtt PRIVATE hbeam::clients hbeam::daemon hbeam::mqtt hbeam::sparkplug spdlog::spdlog
-                                                 nlohmann_json::nlohmann_json hbeam::options)
-endif()

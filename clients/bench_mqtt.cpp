@@ -1,4 +1,4 @@
-// hbeam-bench-mqtt: what publishing a cell over Sparkplug B costs and gives, in one run. An in-process
+// hbeam-bench mqtt: what publishing a cell over Sparkplug B costs and gives, in one run. An in-process
 // hbeamd --emulate runs the same job twice, without and with its edge node, on Debian's mosquitto
 // (started here on an ephemeral loopback port unless --broker is given): the messages per second a cell
 // publishes at the default rates (running and idle), the latency from a state change (pause/resume,
@@ -36,6 +36,8 @@
 #include "hbeam/sparkplug/host_view.hpp"
 #include "hbeam/sparkplug/topic.hpp"
 
+int bench_mqtt_main(int argc, char** argv);
+
 namespace {
 
 using nlohmann::json;
@@ -44,7 +46,7 @@ using namespace std::chrono_literals;
 namespace sp = hbeam::sparkplug;
 
 constexpr const char* kUsage =
-    "usage: hbeam-bench-mqtt [--broker HOST:PORT] [--time-scale K] [--plates N] [--seed S] [--toggles N] [--json]\n"
+    "usage: hbeam-bench mqtt [--broker HOST:PORT] [--time-scale K] [--plates N] [--seed S] [--toggles N] [--json]\n"
     "  --broker HOST:PORT  an anonymous-access broker (default: start /usr/sbin/mosquitto on 127.0.0.1)\n"
     "  --time-scale K      the cell's time scale (default 10)\n"
     "  --plates N          plates of the measured job (default 8), seed S (default 2)\n"
@@ -299,7 +301,7 @@ std::optional<Run> run_cell(const std::filesystem::path& dir, double scale, int 
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int bench_mqtt_main(int argc, char** argv) {
   std::string broker;
   double scale = 10.0;
   int plates = 8, seed = 2, toggles = 40;
@@ -327,11 +329,11 @@ int main(int argc, char** argv) {
       }
     }
   } catch (const hbeam::clients::ArgError& e) {
-    std::cerr << "hbeam-bench-mqtt: " << e.what() << "\n" << kUsage;
+    std::cerr << "hbeam-bench mqtt: " << e.what() << "\n" << kUsage;
     return 2;
   }
   // The daemon's log to stderr: stdout carries the figures.
-  spdlog::set_default_logger(spdlog::stderr_color_mt("hbeam-bench-mqtt"));
+  spdlog::set_default_logger(spdlog::stderr_color_mt("hbeam-bench mqtt"));
   spdlog::set_level(spdlog::level::warn);
   const auto dir = std::filesystem::temp_directory_path() / ("hbeam-bench-mqtt-" + std::to_string(::getpid()));
   std::filesystem::remove_all(dir);
@@ -342,7 +344,7 @@ int main(int argc, char** argv) {
     if (broker.empty()) {
       const auto b = own.start();
       if (!b) {
-        std::cerr << "hbeam-bench-mqtt: cannot start /usr/sbin/mosquitto (apt-get install mosquitto)\n";
+        std::cerr << "hbeam-bench mqtt: cannot start /usr/sbin/mosquitto (apt-get install mosquitto)\n";
         return 1;
       }
       broker = *b;
@@ -351,7 +353,7 @@ int main(int argc, char** argv) {
       const auto without = run_cell(dir, scale, plates, seed, toggles, "", "plain");
       const auto with = run_cell(dir, scale, plates, seed, toggles, broker, "cell");
       if (!without || !with) {
-        std::cerr << "hbeam-bench-mqtt: a run did not finish its job\n";
+        std::cerr << "hbeam-bench mqtt: a run did not finish its job\n";
         rc = 1;
       } else {
         hbeam::daemon::MqttConfig defaults;
@@ -379,7 +381,7 @@ int main(int argc, char** argv) {
         }
       }
     } catch (const std::exception& e) {
-      std::cerr << "hbeam-bench-mqtt: " << e.what() << "\n";
+      std::cerr << "hbeam-bench mqtt: " << e.what() << "\n";
       rc = 1;
     }
   }

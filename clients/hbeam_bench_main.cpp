@@ -26,6 +26,7 @@ int run_rtt_bench(int argc, char** argv);  // clients/bench_rtt.cpp
 int bench_fanout_main(int argc, char** argv);  // clients/bench_fanout.cpp
 int bench_tick_main(int argc, char** argv);  // clients/bench_tick.cpp
 int bench_history_main(int argc, char** argv);  // clients/bench_history.cpp
+int bench_mqtt_main(int argc, char** argv);  // clients/bench_mqtt.cpp
 
 namespace {
 
@@ -35,7 +36,8 @@ constexpr const char* kUsage =
     "       hbeam-bench rtt [--count N] [--warmup N] [--json]\n"
     "       hbeam-bench fanout [--clients N] [--seconds S] [--json]\n"
     "       hbeam-bench tick [--steps N] [--json]\n"
-    "       hbeam-bench history [--jobs N] [--clients K] [--steps S] [--time-scale X] [--json]\n";
+    "       hbeam-bench history [--jobs N] [--clients K] [--steps S] [--time-scale X] [--json]\n"
+    "       hbeam-bench mqtt [--broker HOST:PORT] [--time-scale K] [--plates N] [--seed S] [--toggles N] [--json]\n";
 
 // Pins the process to one core, so that a decision is measured on one core as the daemon runs it.
 bool pin_to_one_core() {
@@ -145,6 +147,7 @@ int main(int argc, char** argv) {
   if (command == "fanout") return bench_fanout_main(argc - 1, argv + 1);
   if (command == "tick") return bench_tick_main(argc - 1, argv + 1);
   if (command == "history") return bench_history_main(argc - 1, argv + 1);
+  if (command == "mqtt") return bench_mqtt_main(argc - 1, argv + 1);
   std::cerr << "hbeam-bench: unknown benchmark '" << command << "'\n" << kUsage;
   return 2;
 }
