@@ -7,6 +7,7 @@
 
 #include "hbeam/daemon/daemon.hpp"  // first: Asio headers
 
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
@@ -145,6 +146,7 @@ int bench_fanout_main(int argc, char** argv) {
       std::min(clients, silent_opt.value_or(clients == 0 ? 0 : std::max<std::size_t>(1, clients / 20)));
   const std::size_t reading = clients - silent;
 
+  spdlog::set_default_logger(spdlog::stderr_color_mt("hbeam-bench-fanout"));  // stdout is the figures (--json)
   spdlog::set_level(spdlog::level::warn);
   const auto dir = std::filesystem::temp_directory_path() / ("hbeam-bench-fanout-" + std::to_string(::getpid()));
   std::error_code fs_ec;

@@ -5,6 +5,7 @@
 
 #include "hbeam/daemon/cell.hpp"  // first: Asio headers
 
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <stdlib.h>
 
@@ -98,6 +99,7 @@ int bench_tick_main(int argc, char** argv) {
     return 2;
   }
 
+  spdlog::set_default_logger(spdlog::stderr_color_mt("hbeam-bench-tick"));  // stdout is the figures (--json)
   spdlog::set_level(spdlog::level::warn);  // the cell logs every plate and job
   hbeam::daemon::DaemonConfig cfg;
   cfg.time_scale = o.time_scale;
