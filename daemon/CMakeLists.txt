@@ -11,6 +11,7 @@ hbeam_add_module(daemon
     src/active_job.cpp
     src/cell_counters.cpp
     src/job_journal.cpp
+    src/wal_syncer.cpp
     src/twin_server.cpp
     src/controller_selector.cpp
     src/latency_ring.cpp

@@ -59,9 +59,19 @@ Cell::Cell(boost::asio::io_context& io, const DaemonConfig& config,
                      [this](std::size_t i, std::error_code ec) { on_link_down(i, ec); },
                      [this] { on_reads_done(); });
   record_.set_cell_clock(config.cell.dt, config.time_scale);
+  // The record's syncer (its own thread) says what is on the disk; the events waiting for it go out here.
+  record_.set_on_durable([this, alive = alive_, ex = io.get_executor()](std::uint64_t, std::error_code ec) {
+    boost::asio::post(ex, [this, alive, ec] {
+      if (!*alive) return;
+      if (ec && mode_ != Mode::kFault) latch_fault("record", "the record cannot reach its disk: " + ec.message());
+      journal_.on_durable(record_.durable_seq());
+    });
+  });
 }
 
 Cell::~Cell() {
+  record_.set_on_durable(nullptr);
+  *alive_ = false;
   timer_.cancel();
   controllers_.stop();  // joins the lookahead worker first
   bank_.stop();

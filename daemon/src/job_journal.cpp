@@ -10,9 +10,30 @@ JobJournal::JobJournal(ProductionRecord& record, const std::array<std::string, s
                        double dt)
     : record_(record), names_(station_names), dt_(dt) {}
 
-void JobJournal::emit(json event) const {
+namespace {
+constexpr std::size_t kMaxWaiting = 4096;  // a disk that hangs: the oldest events go (the record has them)
+}  // namespace
+
+void JobJournal::emit(json event) {
   event["t"] = unix_now();
-  if (sink_) sink_(event);
+  const std::uint64_t seq = record_.commit_seq();
+  if (pending_.empty() && record_.durable_seq() >= seq) {
+    if (sink_) sink_(event);
+    return;
+  }
+  if (pending_.size() >= kMaxWaiting) {
+    spdlog::warn("events: {} wait for the record's disk; the oldest is dropped", pending_.size());
+    pending_.pop_front();
+  }
+  pending_.emplace_back(seq, std::move(event));
+}
+
+void JobJournal::on_durable(std::uint64_t seq) {
+  while (!pending_.empty() && pending_.front().first <= seq) {
+    const json event = std::move(pending_.front().second);
+    pending_.pop_front();
+    if (sink_) sink_(event);
+  }
 }
 
 std::error_code JobJournal::create_job(ActiveJob& j, const std::string& controller) {

@@ -1,5 +1,7 @@
 #include "hbeam/daemon/production_record.hpp"
 
+#include "hbeam/daemon/wal_syncer.hpp"
+
 #include <fcntl.h>
 #include <sqlite3.h>
 #include <sys/stat.h>
@@ -246,8 +248,10 @@ nlohmann::json FaultRow::to_json() const {
 
 ProductionRecord::ProductionRecord(const std::string& path, bool full_sync) {
   open_checked(path);
+  // With the syncer, commits are NORMAL (no fsync on the caller's thread) and the syncer makes them durable.
+  const bool syncer = full_sync && !is_memory(path);
   const std::string setup = std::string("PRAGMA journal_mode=WAL; PRAGMA foreign_keys=ON; PRAGMA synchronous=") +
-                            (full_sync ? "FULL;" : "NORMAL;") + kSchema;
+                            (full_sync && !syncer ? "FULL;" : "NORMAL;") + kSchema;
   char* err = nullptr;
   if (sqlite3_exec(db_, setup.c_str(), nullptr, nullptr, &err) != SQLITE_OK) {
     const std::string msg = err ? err : "unknown error";
@@ -261,6 +265,24 @@ ProductionRecord::ProductionRecord(const std::string& path, bool full_sync) {
     // A record from before the 0600 rule, and WAL files SQLite made from its mode.
     for (const char* suffix : {"", "-wal", "-shm"}) make_private(path + suffix);
   }
+  if (syncer) syncer_ = std::make_unique<WalSyncer>(path + "-wal");
+  sqlite3_wal_hook(db_, &ProductionRecord::on_commit, this);
+}
+
+int ProductionRecord::on_commit(void* self, sqlite3* db, const char*, int wal_pages) {
+  auto* r = static_cast<ProductionRecord*>(self);
+  ++r->commits_;
+  // The hook replaces SQLite's automatic checkpoint: the same rule, at 1000 pages. Before a checkpoint
+  // copies the log into the database, SQLite syncs the log itself (NORMAL does).
+  if (wal_pages >= 1000) sqlite3_wal_checkpoint_v2(db, nullptr, SQLITE_CHECKPOINT_PASSIVE, nullptr, nullptr);
+  if (r->syncer_) r->syncer_->request(r->commits_);
+  return SQLITE_OK;
+}
+
+std::uint64_t ProductionRecord::durable_seq() const noexcept { return syncer_ ? syncer_->synced() : commits_; }
+
+void ProductionRecord::set_on_durable(Durable on_durable) {
+  if (syncer_) syncer_->set_on_durable(std::move(on_durable));
 }
 
 void ProductionRecord::open_checked(const std::string& path) {
@@ -323,6 +345,8 @@ void ProductionRecord::migrate(const std::string& path) {
 }
 
 ProductionRecord::~ProductionRecord() {
+  if (syncer_) syncer_->set_on_durable(nullptr);
+  syncer_.reset();  // the last commits synced first
   checkpoint();
   sqlite3_close(db_);
 }

@@ -23,6 +23,7 @@ hbeam_add_test(test_daemon
     station_clock_test.cpp
     active_job_test.cpp
     job_journal_test.cpp
+    wal_syncer_test.cpp
   LIBS hbeam::clients hbeam::daemon SQLite::SQLite3)
 add_dependencies(test_daemon hbeamd)
 target_compile_definitions(test_daemon PRIVATE HBEAMD_PATH="$<TARGET_FILE:hbeamd>"

@@ -4,6 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
+#include <map>
+#include <thread>
 #include <vector>
 
 #include "hbeam/sim/job_generator.hpp"
@@ -78,6 +81,35 @@ TEST(JobJournal, WhatTheRecordRefusesIsNotRecordedTwiceNorTold) {
   ASSERT_FALSE(journal.record_plate_done(j, 1, 1));
   EXPECT_TRUE(journal.record_plate_done(j, 1, 1)) << "done once";
   EXPECT_EQ(heard, 0) << "recording tells nobody: the cell announces once it shows the change";
+}
+
+TEST(JobJournal, WithFullSyncNothingIsToldBeforeItIsOnTheDisk) {
+  test::TempDir dir;
+  ProductionRecord record(dir.file("r.db"), true);
+  JobJournal journal(record, kNames, 0.1);
+  std::map<std::string, std::uint64_t> committed;  // event -> the record's commits when it was announced
+  std::vector<std::string> heard;
+  journal.set_sink([&](const nlohmann::json& e) {
+    const std::string name = e["event"];
+    heard.push_back(name);
+    EXPECT_GE(record.durable_seq(), committed[name]) << name << " told before its record was durable";
+  });
+  const sim::CellParams params;
+  ActiveJob j = ActiveJob::fresh(sim::generate_job(2, 4, params), 4, params);
+  ASSERT_FALSE(journal.create_job(j, "planner"));
+  journal.job_started(j, "planner");
+  committed["job.start"] = record.commit_seq();
+  ASSERT_FALSE(journal.record_plate_start(j, 0, 1));
+  ASSERT_FALSE(journal.record_plate_done(j, 0, 1));
+  ++j.plates_done;
+  committed["plate.done"] = record.commit_seq();
+  journal.announce_plate_done(j, 0, 1);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (journal.waiting() > 0 && std::chrono::steady_clock::now() < deadline) {
+    journal.on_durable(record.durable_seq());  // the Cell does this when the syncer posts
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  EXPECT_EQ(heard, (std::vector<std::string>{"job.start", "plate.done"}));
 }
 
 }  // namespace

@@ -177,6 +177,7 @@ class Cell {
 
   StationClock clock_;  // the job's cell time: the stations' clock, re-based when the plan did not step
   JobJournal journal_;  // the record, the log and the events, in that order
+  std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);  // for the record syncer's posts
   std::array<bool, sim::kAgentCount> was_operational_{};  // read OPERATIONAL since it was last SAFE
   bool stopping_ = false;
 

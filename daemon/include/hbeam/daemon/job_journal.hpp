@@ -1,13 +1,18 @@
 #pragma once
 /// @file What the cell tells of its jobs, in one order for every event: the production record first
 /// (a plate is committed done, a stop persisted, before anything reports it), then the log, then the
-/// event sink (the twin, the web page, MQTT). The Cell decides; the journal writes.
+/// event sink (the twin, the web page, MQTT). An event waits until the record's commits before it
+/// are durable (ProductionRecord::durable_seq: with full_sync, a sync off the loop's thread). The
+/// Cell decides; the journal writes.
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <system_error>
 
 #include "hbeam/daemon/active_job.hpp"
@@ -27,8 +32,13 @@ class JobJournal {
 
   /// Sets the event sink.
   void set_sink(EventSink sink) { sink_ = std::move(sink); }
-  /// Sends an event to the sink with its time, nothing recorded (links, watchdogs).
-  void emit(nlohmann::json event) const;
+  /// Sends an event to the sink with its time, once what was committed before it is durable (at once
+  /// when it is); nothing recorded (links, watchdogs).
+  void emit(nlohmann::json event);
+  /// The record's commits up to seq are durable: the events waiting for them go out, in order.
+  void on_durable(std::uint64_t seq);
+  /// Events waiting for the disk.
+  [[nodiscard]] std::size_t waiting() const noexcept { return pending_.size(); }
 
   /// A new job's row (its id is set in j); an error: nothing was started.
   [[nodiscard]] std::error_code create_job(ActiveJob& j, const std::string& controller);
@@ -74,6 +84,7 @@ class JobJournal {
   std::array<std::string, sim::kAgentCount> names_;
   double dt_;
   EventSink sink_;
+  std::deque<std::pair<std::uint64_t, nlohmann::json>> pending_;  // (commits before it, event)
 };
 
 }  // namespace hbeam::daemon

@@ -6,6 +6,8 @@
 /// finish_job and docs/reliability.md).
 
 #include <cstdint>
+#include <functional>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <stdexcept>
@@ -90,11 +92,21 @@ inline constexpr int kRecordSchemaVersion = 1;
 class ProductionRecord {
  public:
   /// Opens (creating 0600, never through a symlink) the database at path, checks it with `PRAGMA
-  /// quick_check`, migrates its schema, WAL mode; full_sync sets synchronous=FULL. Throws RecordError
-  /// naming the file (a damaged record is left as it was).
+  /// quick_check`, migrates its schema, WAL mode. full_sync makes every commit durable against a power
+  /// cut: a WalSyncer fdatasyncs the log off this thread, and durable_seq() says how far (an in-memory
+  /// record is synchronous=FULL). Throws RecordError naming the file (a damaged record is left as it was).
   ProductionRecord(const std::string& path, bool full_sync);
-  /// Checkpoints and closes.
+  /// Syncs what was committed, checkpoints and closes.
   ~ProductionRecord();
+
+  /// Called on the syncer's thread after each sync (see WalSyncer::Durable); full_sync on a file only.
+  using Durable = std::function<void(std::uint64_t seq, std::error_code ec)>;
+  /// Commits so far (each transaction counts one).
+  [[nodiscard]] std::uint64_t commit_seq() const noexcept { return commits_; }
+  /// Commits durable against a power cut: commit_seq() without full_sync, else the syncer's progress.
+  [[nodiscard]] std::uint64_t durable_seq() const noexcept;
+  /// Sets who hears that commits became durable; safe from any thread.
+  void set_on_durable(Durable on_durable);
   ProductionRecord(const ProductionRecord&) = delete;
   ProductionRecord& operator=(const ProductionRecord&) = delete;
 
@@ -165,7 +177,10 @@ class ProductionRecord {
   [[nodiscard]] std::error_code pause_job(std::int64_t job, const std::string& reason, double now);
   void open_checked(const std::string& path);
   void migrate(const std::string& path);
+  static int on_commit(void* self, sqlite3* db, const char* name, int wal_pages);
   sqlite3* db_ = nullptr;
+  std::uint64_t commits_ = 0;
+  std::unique_ptr<class WalSyncer> syncer_;  // full_sync on a file: durability off this thread
   double dt_ = 0.1;          // cell seconds per step
   double time_scale_ = 1.0;  // cell seconds per wall second
 };
