@@ -37,7 +37,7 @@ constexpr const char* kUsage =
     "                   [--entropy X] [--epochs K] [--mini-batches M] [--hidden H] [--adam]\n"
     "                   [--eval-every K] [--eval-jobs N] [--checkpoint-every K] [--cell FILE]\n"
     "                   [--init MODEL] [--imitate K] [--rmsprop] [--target-kl X] [--train-limit X]\n"
-    "                   [--curriculum A-B,C-D,...] [--log-std-init X]\n"
+    "                   [--curriculum A-B,C-D,...] [--log-std-init X] [--log-std-min X]\n"
     "                   [--batch N] [--buffer N] [--warmup N] [--update-every N] [--tau X] [--gamma X]\n"
     "                   [--alpha X] [--reward-scale X] [--noise X] [--critic-hidden H] [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
@@ -59,6 +59,7 @@ constexpr const char* kUsage =
     "  --curriculum A-B,C-D,...  plate ranges trained in turn, equal shares of --steps, in one run\n"
     "                  (normaliser, optimiser and value statistics carry over); replaces --plates\n"
     "  --log-std-init X  initial log std of the actions (default 0, std 1)\n"
+    "  --log-std-min X  floor of the log std (default -2.3, std 0.1; at most --log-std-init)\n"
     "  maddpg, masac (off-policy; --lr, --critic-lr, --hidden, --envs, --eval-* apply too):\n"
     "  --batch N       transitions per gradient update (default 256)\n"
     "  --buffer N      replay capacity in joint transitions (default 200000)\n"
@@ -156,6 +157,8 @@ Options parse(int argc, char** argv) {
       o.config.train_step_limit_factor = args.number();
     } else if (args.is("--log-std-init")) {
       o.config.log_std_init = args.number();
+    } else if (args.is("--log-std-min")) {
+      o.config.log_std_min = args.number();
     } else if (args.is("--curriculum")) {
       const std::string& text = args.value();
       o.config.curriculum.clear();
