@@ -192,6 +192,8 @@ void TrainerConfig::validate() const {
   }
   if (ppo_epochs < 1 || mini_batches < 1) fail("ppo_epochs and mini_batches must be at least 1");
   if (!(clip_eps > 0.0 && clip_eps < 1.0)) fail("clip_eps must be in (0, 1)");
+  if (anneal_log_std_to && !std::isfinite(*anneal_log_std_to)) fail("anneal_log_std_to must be finite");
+  if (!(anneal_from >= 0.0 && anneal_from < 1.0)) fail("anneal_from must be in [0, 1)");
   if (!(gamma > 0.0 && gamma <= 1.0) || !(gae_lambda >= 0.0 && gae_lambda <= 1.0))
     fail("gamma/gae_lambda out of range");
   if (!(actor_lr > 0.0) || !(critic_lr > 0.0)) fail("learning rates must be positive");
@@ -715,6 +717,22 @@ struct MappoTrainer::Impl {
         config.threads);
   }
 
+  // The log std cap of TrainerConfig::anneal_log_std_to, applied to both actors before a rollout.
+  void anneal_exploration() {
+    if (!config.anneal_log_std_to) return;
+    const double total = static_cast<double>(std::max<std::int64_t>(1, run_iterations(config)));
+    const double p = static_cast<double>(iteration - 1) / total;
+    if (p < config.anneal_from) return;
+    if (!anneal_start) {
+      anneal_start = {static_cast<double>(gripper.head().log_std()(0)), static_cast<double>(welder.head().log_std()(0))};
+    }
+    const double f = std::min(1.0, (p - config.anneal_from) / std::max(1e-9, 1.0 - config.anneal_from));
+    const double to = std::max(*config.anneal_log_std_to, config.log_std_min);
+    gripper.cap_log_std(anneal_start->first + f * (to - anneal_start->first));
+    welder.cap_log_std(anneal_start->second + f * (to - anneal_start->second));
+  }
+  std::optional<std::pair<double, double>> anneal_start;  // the actors' log std when the anneal began
+
   IterationStats iterate() {
     const auto start_time = std::chrono::steady_clock::now();
     ++iteration;
@@ -725,6 +743,7 @@ struct MappoTrainer::Impl {
     const auto W = static_cast<Index>(workers.size());
     const bool imitating = is_imitating();
     stats.imitation = imitating;
+    anneal_exploration();
     if (const std::size_t s = stage_of(iteration); s != stage) {
       enter_stage(s);
       best.restart(snapshot());  // The best model is the best on the new stage's jobs.

@@ -314,6 +314,33 @@ TEST(TrainerLogStd, StartsAtStdOneAndIsFlooredInTheModel) {
   }
 }
 
+TEST(TrainerLogStd, TheAnnealCapsTheStdFromItsStartToItsEnd) {
+  // From half of the run the log std is capped, the cap falling from where it stood (0) to -3 at the
+  // last iteration; before, nothing is capped.
+  TrainerConfig c = small_run();
+  c.log_std_min = -4.0;
+  c.anneal_log_std_to = -3.0;
+  c.anneal_from = 0.5;
+  MappoTrainer trainer(c, sim::CellParams{});
+  double before_anneal = -99.0;
+  double last = 0.0;
+  int iterations = 0;
+  while (!trainer.finished()) {
+    const IterationStats s = trainer.iterate();
+    ++iterations;
+    if (iterations == 1) before_anneal = s.log_std;
+    last = s.log_std;
+  }
+  ASSERT_GE(iterations, 4);
+  EXPECT_GT(before_anneal, -0.5) << "no cap in the first half";
+  // The last iteration's rollout ran under a cap of -3 * (n - 1 - n/2) / (n/2) or lower.
+  const double n = iterations;
+  const double cap = -3.0 * ((n - 1.0) / n - 0.5) / 0.5;
+  EXPECT_LE(last, cap + 0.2) << "updates move it a little past the cap";
+  c.anneal_from = 1.0;
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+}
+
 TEST(TrainerKlStop, TheEpochsStopOnceApproxKlExceedsTheTarget) {
   // A learning rate far too large moves the policy a long way per mini-batch: with the target the
   // epochs stop after a few updates; without it all 8 x 4 run.

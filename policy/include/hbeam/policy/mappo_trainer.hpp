@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <optional>
 #include <vector>
 
 #include "hbeam/policy/model_file.hpp"
@@ -50,6 +51,10 @@ struct TrainerConfig {
   int hidden = 64;                 ///< Width of every hidden layer and the GRU.
   double log_std_init = 0.0;       ///< Initial log std of the actions (std 1, as the reference).
   double log_std_min = -2.3;       ///< Floor of the log std (std 0.1): exploration never collapses.
+  /// When set, from anneal_from of the run the log std is capped, the cap falling linearly from where
+  /// it stood then to this value at the end (the deterministic policy must then do what noise did).
+  std::optional<double> anneal_log_std_to;
+  double anneal_from = 0.75;       ///< Fraction of the run's iterations where the anneal starts.
   double input_std_floor = 1.0;    ///< Floor of the input normaliser's std (networks.hpp): no feature amplified.
   /// Training episodes are cut after this many times their job's LB steps (at most the cell's
   /// max_steps - 1); the cut is a truncation whose state is bootstrapped, not a terminal. 0: no cut

@@ -191,6 +191,11 @@ class Actor {
   [[nodiscard]] const Trunk<T>& trunk() const noexcept { return trunk_; }
   /// Gaussian head.
   [[nodiscard]] const GaussianHead<T>& head() const noexcept { return head_; }
+  /// Lowers the learnable log std to at most cap (a schedule that anneals exploration).
+  void cap_log_std(double cap) noexcept {
+    auto raw = head_.raw_log_std();
+    raw = raw.cwiseMin(static_cast<T>(cap));
+  }
   /// Running observation statistics.
   [[nodiscard]] const RunningMeanStd& input_stats() const noexcept { return trunk_.input_stats(); }
   /// Replaces the observation statistics.
