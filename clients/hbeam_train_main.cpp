@@ -38,7 +38,7 @@ constexpr const char* kUsage =
     "                   [--eval-every K] [--eval-jobs N] [--checkpoint-every K] [--cell FILE]\n"
     "                   [--init MODEL] [--imitate K] [--rmsprop] [--target-kl X] [--train-limit X]\n"
     "                   [--curriculum A-B,C-D,...] [--log-std-init X] [--log-std-min X]\n"
-    "                   [--anneal-log-std X] [--anneal-from F]\n"
+    "                   [--anneal-log-std X] [--anneal-from F] [--input-std-floor X]\n"
     "                   [--batch N] [--buffer N] [--warmup N] [--update-every N] [--tau X] [--gamma X]\n"
     "                   [--alpha X] [--reward-scale X] [--noise X] [--critic-hidden H] [--quiet]\n"
     "       hbeam-train --sweep [--algo ...] [--plates A-B] [--steps N] [--seeds K] [--log FILE]\n"
@@ -61,6 +61,7 @@ constexpr const char* kUsage =
     "                  (normaliser, optimiser and value statistics carry over); replaces --plates\n"
     "  --log-std-init X  initial log std of the actions (default 0, std 1)\n"
     "  --log-std-min X  floor of the log std (default -2.3, std 0.1; at most --log-std-init)\n"
+    "  --input-std-floor X  floor of the input normaliser's std (default 1: no feature amplified)\n"
     "  --anneal-log-std X  from --anneal-from F of the run (default 0.75) the log std is capped, the\n"
     "                  cap falling linearly to X (at least --log-std-min) at the end (default: off)\n"
     "  maddpg, masac (off-policy; --lr, --critic-lr, --hidden, --envs, --eval-* apply too):\n"
@@ -162,6 +163,8 @@ Options parse(int argc, char** argv) {
       o.config.log_std_init = args.number();
     } else if (args.is("--log-std-min")) {
       o.config.log_std_min = args.number();
+    } else if (args.is("--input-std-floor")) {
+      o.config.input_std_floor = args.number();
     } else if (args.is("--anneal-log-std")) {
       o.config.anneal_log_std_to = args.number();
     } else if (args.is("--anneal-from")) {
