@@ -12,6 +12,7 @@
 #include <system_error>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/production_record.hpp"
 #include "hbeam/sparkplug/host_view.hpp"
 
 namespace hbeam::daemon {
@@ -90,8 +91,7 @@ void fill_cell_sample(const Cell& cell, sp::CellSample& s) {
 }
 
 std::string bd_seq_file_for(const std::string& db) {
-  // The record's own rule for a database in memory (production_record.cpp): nothing beside it to keep.
-  if (db.empty() || db == ":memory:") return {};
+  if (is_memory_record(db)) return {};  // nothing beside a record in memory
   return db + ".bdseq";
 }
 

@@ -140,8 +140,6 @@ UPDATE jobs SET active_steps=0, downtime_s=0, elapsed_s=0, run_started_at=create
 PRAGMA user_version=1;
 )sql";
 
-bool is_memory(const std::string& path) { return path.empty() || path == ":memory:"; }
-
 /// Creates path 0600 if it is not there, never through a symlink (the -wal and -shm SQLite creates
 /// later take the main file's mode). Throws RecordError.
 void create_private(const std::string& path) {
@@ -242,6 +240,8 @@ nlohmann::json JobRow::to_json() const {
   return j;
 }
 
+bool is_memory_record(const std::string& path) noexcept { return path.empty() || path == ":memory:"; }
+
 nlohmann::json FaultRow::to_json() const {
   return {{"id", id}, {"job", job}, {"at", at}, {"code", code}, {"message", message}};
 }
@@ -249,7 +249,7 @@ nlohmann::json FaultRow::to_json() const {
 ProductionRecord::ProductionRecord(const std::string& path, bool full_sync) {
   open_checked(path);
   // With the syncer, commits are NORMAL (no fsync on the caller's thread) and the syncer makes them durable.
-  const bool syncer = full_sync && !is_memory(path);
+  const bool syncer = full_sync && !is_memory_record(path);
   const std::string setup = std::string("PRAGMA journal_mode=WAL; PRAGMA foreign_keys=ON; PRAGMA synchronous=") +
                             (full_sync && !syncer ? "FULL;" : "NORMAL;") + kSchema;
   char* err = nullptr;
@@ -261,7 +261,7 @@ ProductionRecord::ProductionRecord(const std::string& path, bool full_sync) {
     throw RecordError("db: cannot set up '" + path + "': " + msg);
   }
   migrate(path);
-  if (!is_memory(path)) {
+  if (!is_memory_record(path)) {
     // A record from before the 0600 rule, and WAL files SQLite made from its mode.
     for (const char* suffix : {"", "-wal", "-shm"}) make_private(path + suffix);
   }
@@ -286,7 +286,7 @@ void ProductionRecord::set_on_durable(Durable on_durable) {
 }
 
 void ProductionRecord::open_checked(const std::string& path) {
-  if (!is_memory(path)) create_private(path);
+  if (!is_memory_record(path)) create_private(path);
   if (sqlite3_open_v2(path.c_str(), &db_,
                       SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX | SQLITE_OPEN_NOFOLLOW,
                       nullptr) != SQLITE_OK) {

@@ -192,6 +192,9 @@ class ProductionRecord {
 /// readers with a connection of their own (RecordReader) as for the record itself.
 [[nodiscard]] JobRow job_row_from(sqlite3_stmt* row, double dt = 0.1);
 
+/// True for a record kept in memory (an empty path or ":memory:"): no file, nothing beside it.
+[[nodiscard]] bool is_memory_record(const std::string& path) noexcept;
+
 /// Unix time now, seconds.
 [[nodiscard]] double unix_now() noexcept;
 
