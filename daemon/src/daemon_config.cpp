@@ -1,5 +1,6 @@
 #include "hbeam/daemon/daemon_config.hpp"
 
+#include "hbeam/daemon/detail/unique_fd.hpp"
 #include "hbeam/daemon/realtime.hpp"
 
 #include <fcntl.h>
@@ -335,10 +336,7 @@ std::string read_secret_file(const std::string& path, const std::string& key) {
     if (errno == ELOOP) throw ConfigError(key + ": '" + path + "' is a symlink; refused (name the file itself)");
     throw ConfigError(key + ": cannot open '" + path + "': " + std::strerror(errno));
   }
-  struct FdCloser {
-    int fd;
-    ~FdCloser() { ::close(fd); }
-  } closer{rfd};
+  const detail::UniqueFd closer(rfd);
   struct stat st {};
   if (::fstat(rfd, &st) != 0) throw ConfigError(key + ": cannot stat '" + path + "': " + std::strerror(errno));
   if (!S_ISREG(st.st_mode)) throw ConfigError(key + ": '" + path + "' is not a regular file");

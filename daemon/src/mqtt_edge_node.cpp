@@ -12,6 +12,7 @@
 #include <system_error>
 
 #include "hbeam/daemon/cell.hpp"
+#include "hbeam/daemon/detail/unique_fd.hpp"
 #include "hbeam/daemon/production_record.hpp"
 #include "hbeam/sparkplug/host_view.hpp"
 
@@ -37,14 +38,6 @@ const std::string* string_at(const json& j, const char* key) {
 }
 
 std::string errno_text() { return std::error_code(errno, std::generic_category()).message(); }
-
-// Closes fd on every path out.
-struct Fd {
-  int fd = -1;
-  ~Fd() {
-    if (fd >= 0) ::close(fd);
-  }
-};
 
 std::int64_t integer_at(const json& j, const char* key) {
   if (!j.is_object()) return 0;
@@ -97,18 +90,18 @@ std::string bd_seq_file_for(const std::string& db) {
 
 StoredBdSeq load_bd_seq(const std::string& path) {
   StoredBdSeq out;
-  Fd f{::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC)};
-  if (f.fd < 0) {
+  const detail::UniqueFd f(::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC));
+  if (f.get() < 0) {
     if (errno != ENOENT) out.error = "bdSeq file '" + path + "': cannot open: " + errno_text();
     return out;
   }
   struct stat st {};
-  if (::fstat(f.fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+  if (::fstat(f.get(), &st) != 0 || !S_ISREG(st.st_mode)) {
     out.error = "bdSeq file '" + path + "': not a regular file";
     return out;
   }
   char buf[16];
-  const ssize_t n = ::read(f.fd, buf, sizeof buf);
+  const ssize_t n = ::read(f.get(), buf, sizeof buf);
   if (n < 0) {
     out.error = "bdSeq file '" + path + "': cannot read: " + errno_text();
     return out;
@@ -130,11 +123,11 @@ std::string save_bd_seq(const std::string& path, std::uint64_t bd_seq) {
   const std::string tmp = path + ".tmp";
   const std::string text = std::to_string(bd_seq % 256) + "\n";
   {
-    Fd f{::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600)};
-    if (f.fd < 0) return "bdSeq file: cannot create '" + tmp + "': " + errno_text();
-    if (::write(f.fd, text.data(), text.size()) != static_cast<ssize_t>(text.size()))
+    const detail::UniqueFd f(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600));
+    if (f.get() < 0) return "bdSeq file: cannot create '" + tmp + "': " + errno_text();
+    if (::write(f.get(), text.data(), text.size()) != static_cast<ssize_t>(text.size()))
       return "bdSeq file: cannot write '" + tmp + "': " + errno_text();
-    if (::fsync(f.fd) != 0) return "bdSeq file: cannot fsync '" + tmp + "': " + errno_text();
+    if (::fsync(f.get()) != 0) return "bdSeq file: cannot fsync '" + tmp + "': " + errno_text();
   }
   if (::rename(tmp.c_str(), path.c_str()) != 0) {
     const std::string why = errno_text();
@@ -144,8 +137,8 @@ std::string save_bd_seq(const std::string& path, std::uint64_t bd_seq) {
   // The rename itself is durable once the folder's entry is.
   std::string dir = std::filesystem::path(path).parent_path().string();
   if (dir.empty()) dir = ".";
-  Fd d{::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)};
-  if (d.fd < 0 || ::fsync(d.fd) != 0) return "bdSeq file: cannot fsync the folder '" + dir + "': " + errno_text();
+  const detail::UniqueFd d(::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC));
+  if (d.get() < 0 || ::fsync(d.get()) != 0) return "bdSeq file: cannot fsync the folder '" + dir + "': " + errno_text();
   return {};
 }
 

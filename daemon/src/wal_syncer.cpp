@@ -17,7 +17,6 @@ WalSyncer::~WalSyncer() {
   }
   wake_.notify_one();
   thread_.join();
-  if (fd_ >= 0) ::close(fd_);
 }
 
 void WalSyncer::set_on_durable(Durable on_durable) {
@@ -45,12 +44,12 @@ std::uint64_t WalSyncer::failures() const noexcept {
 }
 
 std::error_code WalSyncer::sync_once() {
-  if (fd_ < 0) {
+  if (fd_.get() < 0) {
     // fdatasync flushes the file, whichever descriptor names it: SQLite's own stays SQLite's.
-    fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
-    if (fd_ < 0) return {errno, std::generic_category()};
+    fd_.reset(::open(path_.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW));
+    if (fd_.get() < 0) return {errno, std::generic_category()};
   }
-  if (::fdatasync(fd_) != 0) return {errno, std::generic_category()};
+  if (::fdatasync(fd_.get()) != 0) return {errno, std::generic_category()};
   return {};
 }
 

@@ -13,6 +13,8 @@
 #include <system_error>
 #include <thread>
 
+#include "hbeam/daemon/detail/unique_fd.hpp"
+
 namespace hbeam::daemon {
 
 /// fdatasync of one file on its own thread, on request.
@@ -42,7 +44,7 @@ class WalSyncer {
   [[nodiscard]] std::error_code sync_once();
 
   std::string path_;
-  int fd_ = -1;  // the syncer thread's only
+  detail::UniqueFd fd_;  // the syncer thread's only
   mutable std::mutex mutex_;
   std::condition_variable wake_;
   std::uint64_t requested_ = 0;
