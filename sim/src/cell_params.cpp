@@ -98,14 +98,17 @@ void CellParams::validate() const {
           "must lie on the track [0, beam_length]", gripper_home);
   require_non_negative(reward.gripper_distance_weight, "reward.gripper_distance_weight");
   require_non_negative(reward.welder_distance_weight, "reward.welder_distance_weight");
+  require_non_negative(reward.arrival_weight, "reward.arrival_weight");
   require_non_negative(reward.cooperation_bonus, "reward.cooperation_bonus");
   require_non_negative(reward.step_penalty, "reward.step_penalty");
   require_non_negative(reward.unfinished_plate_penalty, "reward.unfinished_plate_penalty");
   require_non_negative(reward.collision_penalty, "reward.collision_penalty");
-  // |Phi| <= w_G + 2 w_W: a crash must cost more than any shaping it could cut short.
-  require(reward.collision_penalty >= reward.gripper_distance_weight + 2.0 * reward.welder_distance_weight,
+  // |Phi| <= w_G + 2 w_W + 3 w_A: a crash must cost more than any shaping it could cut short.
+  require(reward.collision_penalty >= reward.gripper_distance_weight + 2.0 * reward.welder_distance_weight +
+                                          3.0 * reward.arrival_weight,
           "reward.collision_penalty",
-          "must be at least reward.gripper_distance_weight + 2 * reward.welder_distance_weight",
+          "must be at least reward.gripper_distance_weight + 2 * reward.welder_distance_weight + 3 * "
+          "reward.arrival_weight",
           reward.collision_penalty);
   require(std::isfinite(reward.gamma) && reward.gamma > 0.0 && reward.gamma <= 1.0, "reward.gamma",
           "must be in (0, 1]", reward.gamma);
@@ -131,6 +134,7 @@ CellParams CellParams::from_json(const nlohmann::json& json) {
   const std::map<std::string, Reader> reward_readers = {
       {"gripper_distance_weight", number(r.gripper_distance_weight, "reward.gripper_distance_weight")},
       {"welder_distance_weight", number(r.welder_distance_weight, "reward.welder_distance_weight")},
+      {"arrival_weight", number(r.arrival_weight, "reward.arrival_weight")},
       {"cooperation_bonus", number(r.cooperation_bonus, "reward.cooperation_bonus")},
       {"step_penalty", number(r.step_penalty, "reward.step_penalty")},
       {"unfinished_plate_penalty", number(r.unfinished_plate_penalty, "reward.unfinished_plate_penalty")},
@@ -189,6 +193,7 @@ nlohmann::json CellParams::to_json() const {
       {"reward",
        {{"gripper_distance_weight", reward.gripper_distance_weight},
         {"welder_distance_weight", reward.welder_distance_weight},
+        {"arrival_weight", reward.arrival_weight},
         {"cooperation_bonus", reward.cooperation_bonus},
         {"step_penalty", reward.step_penalty},
         {"unfinished_plate_penalty", reward.unfinished_plate_penalty},

@@ -198,9 +198,11 @@ std::array<double, kAgentCount> Environment::compute_potential() const noexcept 
       if (target < 0 || std::abs(job_[i].y - g) < std::abs(job_[static_cast<std::size_t>(target)].y - g))
         target = static_cast<int>(i);
     }
-    if (target >= 0)
-      phi[kGripper] =
-          -r.gripper_distance_weight * std::abs(g - job_[static_cast<std::size_t>(target)].y) * inv_length;
+    if (target >= 0) {
+      const double plate_y = job_[static_cast<std::size_t>(target)].y;
+      phi[kGripper] = -r.gripper_distance_weight * std::abs(g - plate_y) * inv_length -
+                      (has_arrived(params_, g, plate_y) ? 0.0 : r.arrival_weight);
+    }
   }
   // Welders: per side, the next plate (G's target if on this side, else the pending plate nearest G's
   // home, where G's next trip starts) pulls the one welder that may serve it and is nearer; pulling
@@ -227,7 +229,9 @@ std::array<double, kAgentCount> Environment::compute_potential() const noexcept 
         distance = d;
       }
     }
-    if (server != 0) phi[server] = -r.welder_distance_weight * distance * inv_length;
+    if (server != 0)
+      phi[server] = -r.welder_distance_weight * distance * inv_length -
+                    (has_arrived(params_, state_.y[server], plate.y) ? 0.0 : r.arrival_weight);
   }
   return phi;
 }

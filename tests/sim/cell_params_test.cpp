@@ -49,10 +49,10 @@ TEST(CellParams, ParsesEveryKeyAndRoundTrips) {
   EXPECT_EQ(q.grip_steps, 12);
   EXPECT_DOUBLE_EQ(q.reward.step_penalty, 0.2);
   EXPECT_DOUBLE_EQ(q.reward.gamma, 0.99);
-  for (const char* key : {"gripper_distance_weight", "welder_distance_weight", "cooperation_bonus",
+  for (const char* key : {"gripper_distance_weight", "welder_distance_weight", "arrival_weight", "cooperation_bonus",
                           "step_penalty", "unfinished_plate_penalty", "collision_penalty", "gamma"})
     EXPECT_TRUE(p.to_json()["reward"].contains(key)) << key;
-  EXPECT_EQ(p.to_json()["reward"].size(), 7u);
+  EXPECT_EQ(p.to_json()["reward"].size(), 8u);
 }
 
 TEST(CellParams, MissingKeysKeepDefaults) {

@@ -315,6 +315,26 @@ TEST(Environment, OnlyTheServingWelderIsPulledAndMatesAreNotPushed) {
   EXPECT_NEAR(env.potential()[kW1], -0.125, 1e-12);
 }
 
+TEST(Environment, TheArrivalWeightPaysForClosingTheTolerance) {
+  // reward.arrival_weight 1: W1, 0.2 m below its plate at 2.0, has Phi = -0.5 * 0.2 / 8 - 1; half a
+  // step (0.15 m) takes it within the 0.1 m tolerance, Phi = -0.5 * 0.05 / 8, and pays about 1 at once,
+  // where the distance alone pays 0.009. G grips meanwhile (no target, Phi_G = 0, no arrival term).
+  CellParams p;
+  p.reward.arrival_weight = 1.0;
+  Environment env(p);
+  env.reset(make_job({{0, 2.0}}));
+  for (int i = 0; i < 6; ++i) (void)env.step(Actions{0, 1, 0, 0, 0});
+  ASSERT_NEAR(env.state().y[kW1], 1.8, 1e-9);
+  EXPECT_NEAR(env.potential()[kW1], -0.5 * 0.2 / 8 - 1.0, 1e-12);
+  EXPECT_NEAR(env.potential()[kGripper], 0.0, 1e-12);
+  const StepResult r = env.step(Actions{0, 0.5, 0, 0, 0});
+  EXPECT_NEAR(env.potential()[kW1], -0.5 * 0.05 / 8, 1e-12);
+  EXPECT_NEAR(r.rewards[kW1], 0.995 * (-0.5 * 0.05 / 8) + 0.5 * 0.2 / 8 + 1.0, 1e-12);
+  // A collision penalty too small for the larger shaping is a configuration error.
+  p.reward.collision_penalty = 4.0;  // below 1 + 2 * 0.5 + 3 * 1
+  EXPECT_THROW(p.validate(), ConfigError);
+}
+
 TEST(Environment, CooperationBonusWhileWelding) {
   Environment env;
   env.reset(make_job({{0, 0.05}}));
