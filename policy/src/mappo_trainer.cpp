@@ -854,6 +854,10 @@ MappoTrainer::~MappoTrainer() = default;
 
 void MappoTrainer::load(const Model& model) {
   Impl& impl = *impl_;
+  if (model.obs_layout_version != static_cast<std::uint32_t>(sim::kObservationLayoutVersion)) {
+    throw ModelError("the model was trained on observation layout " + std::to_string(model.obs_layout_version) +
+                     ", training continues only from layout " + std::to_string(sim::kObservationLayoutVersion));
+  }
   auto take_actor = [&](const char* name, Actor<float>& into) {
     for (const auto& record : model.actors) {
       if (record.name != name) continue;

@@ -127,6 +127,19 @@ TEST(Trainer, DifferentSeedsTrainDifferentNetworks) {
   EXPECT_NE(a.model().actors[0].parameters, b.model().actors[0].parameters);
 }
 
+TEST(MappoTrainer, ContinuesOnlyFromAModelOfTheCurrentObservationLayout) {
+  MappoTrainer trainer(tiny(true), sim::CellParams{});
+  Model old = trainer.model();
+  old.obs_layout_version = 1;
+  try {
+    trainer.load(old);
+    FAIL() << "continued training on another layout's statistics";
+  } catch (const ModelError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("layout 1"));
+  }
+  EXPECT_NO_THROW(trainer.load(trainer.model()));
+}
+
 TEST(LearnedController, RefusesAModelThatDoesNotFitTheCell) {
   MappoTrainer trainer(tiny(true), sim::CellParams{});
   Model m = trainer.model();

@@ -84,7 +84,7 @@ class MappoTrainer final : public Trainer {
 
   /// Continues from a saved model (curriculum, resumption): its actors, critic, input statistics and
   /// value normaliser replace the fresh ones; optimiser state starts anew. Throws ModelError when the
-  /// model's shapes differ from this configuration's.
+  /// model's shapes differ from this configuration's or it was trained on an older observation layout.
   void load(const Model& model);
 
   /// One iteration: collect rollouts, update, maybe evaluate.
