@@ -128,9 +128,7 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
       const double limit = y_p + dir * params.safe_separation;
       yo = dir > 0.0 ? std::min(y_o, std::max(yo, limit)) : std::max(y_o, std::min(yo, limit));
     }
-    auto envelope = [&] {
-      return std::min({separation(yp, yo), separation(yp, y_o), separation(y_p, yo)});
-    };
+    auto envelope = [&] { return std::min({separation(yp, yo), separation(yp, y_o), separation(y_p, yo)}); };
     if (envelope() < d) {
       // A snap on arrival brings them nearer than the positions: the one closing in holds.
       if (dir * (yp - y_p) > 0.0) yp = y_p;
@@ -147,11 +145,25 @@ bool keep_track_separation(const CellParams& params, const Job& job, const CellS
 bool shield_actions(const CellParams& params, const Job& job, const CellState& state,
                     Actions& actions) noexcept {
   std::array<std::size_t, 2> priority{};
+  const double g = state.y[kGripper];
   for (int side = 0; side < 2; ++side) {
     const std::size_t low = low_welder(side);
-    const double g = state.y[kGripper];
-    priority[static_cast<std::size_t>(side)] =
-        std::abs(state.y[low + 1] - g) < std::abs(state.y[low] - g) ? low + 1 : low;
+    std::size_t keeps_motion = std::abs(state.y[low + 1] - g) < std::abs(state.y[low] - g) ? low + 1 : low;
+    // The beam's plate nearest a carrying G: if only the farther welder may weld it, that one has the
+    // right of way, or a welder parked at its track's end beside a plate just past it holds off the
+    // only welder that can serve it.
+    if (state.gripper_phase == GripperPhase::kCarrying) {
+      const Plate* nearest = nullptr;
+      for (std::size_t i = 0; i < job.size(); ++i) {
+        if (state.plates[i] != PlateStatus::kPending || job[i].side != side) continue;
+        if (nearest == nullptr || std::abs(job[i].y - g) < std::abs(nearest->y - g)) nearest = &job[i];
+      }
+      const std::size_t mate = track_mate(keeps_motion);
+      if (nearest != nullptr && !welder_can_serve(params, keeps_motion, *nearest) &&
+          welder_can_serve(params, mate, *nearest))
+        keeps_motion = mate;
+    }
+    priority[static_cast<std::size_t>(side)] = keeps_motion;
   }
   return keep_track_separation(params, job, state, actions, priority);
 }

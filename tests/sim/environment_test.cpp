@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "hbeam/sim/cell_rules.hpp"
+#include "hbeam/sim/controller.hpp"
 #include "hbeam/sim/lowest_first_policy.hpp"
 #include "scripted_controller.hpp"
 
@@ -250,6 +251,39 @@ TEST(Environment, SeparationOfExactlySafeIsNoCollision) {
   EXPECT_FALSE(has_collision(CellParams{}, s));
   s.y[kW2] = 3.999;
   EXPECT_TRUE(has_collision(CellParams{}, s));
+}
+
+TEST(Shield, TheWelderThatCanServeGsPlateHasTheRightOfWay) {
+  // G carries at 7.145, by the right beam's plate at 7.124, just past W3's reach (its track ends at
+  // 7.0). W3, parked there, is nearer G, but only W4 may weld the plate: W4 coming down keeps its
+  // motion and W3 gives way. With the right of way by distance to G, W4 was held at home, W3 stayed,
+  // and a learned policy waited for the plate until the time-out.
+  const CellParams p;
+  const Job job = testing::make_job({{1, 7.124}});
+  ASSERT_FALSE(welder_can_serve(p, kW3, job[0]));
+  ASSERT_TRUE(welder_can_serve(p, kW4, job[0]));
+  CellState s = initial_state(p, job);
+  s.gripper_phase = GripperPhase::kCarrying;
+  s.y = {7.145, 0.0, 8.0, 7.0, 8.0};
+  Environment env(p);
+  env.restore(job, s);
+  // W3 steps aside, W4 follows a step behind (never in lockstep at d_safe) and reaches the plate.
+  for (int i = 0; i < 10 && env.state().welder(kW4) != WelderPhase::kCooperating; ++i) {
+    Actions a{0, 0, 0, 0, -1};
+    EXPECT_TRUE(shield_actions(p, job, env.state(), a));
+    (void)env.step(a);
+    ASSERT_FALSE(env.state().collided);
+  }
+  EXPECT_EQ(env.state().welder(kW4), WelderPhase::kCooperating) << "W4 held off the plate";
+  // Otherwise the welder nearer G keeps its motion, as before.
+  const Job low = testing::make_job({{1, 2.2}});
+  s = initial_state(p, low);
+  s.gripper_phase = GripperPhase::kCarrying;
+  s.y = {2.0, 0.0, 8.0, 2.5, 4.0};
+  Actions a{0, 0, 0, 1, -1};
+  (void)shield_actions(p, low, s, a);
+  EXPECT_NEAR(a[kW3], 1.0, 1e-9);
+  EXPECT_GT(a[kW4], -1.0) << "W4 gives way";
 }
 
 TEST(Environment, TimesOutAtTheStepLimit) {

@@ -48,8 +48,9 @@ namespace hbeam::sim {
 bool keep_track_separation(const CellParams& params, const Job& job, const CellState& state, Actions& actions,
                            const std::array<std::size_t, 2>& priority) noexcept;
 
-/// The separation guard with priority to the welder of each track nearer G: the shield every learned
-/// scheduler's actions pass, in training and in use.
+/// The separation guard with priority to the welder of each track nearer G, or to its mate if only the
+/// mate may weld that beam's plate nearest a carrying G: the shield every learned scheduler's actions
+/// pass, in training and in use.
 bool shield_actions(const CellParams& params, const Job& job, const CellState& state, Actions& actions) noexcept;
 
 }  // namespace hbeam::sim
