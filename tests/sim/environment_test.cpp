@@ -16,6 +16,13 @@ namespace {
 
 using testing::make_job;
 
+// The reward without its arrival term, for the tests that work out the distance terms by hand.
+CellParams distance_terms_only() {
+  CellParams p;
+  p.reward.arrival_weight = 0.0;
+  return p;
+}
+
 // Steps with the given actions until the predicate holds or n steps pass; returns steps taken.
 template <typename Pred>
 int step_until(Environment& env, const Actions& actions, Pred pred, int n = 3000) {
@@ -226,7 +233,7 @@ TEST(Environment, FinalReturnIsMasked) {
 TEST(Environment, TrackMatesCloserThanSafeSeparationCollide) {
   // W1 up from 0 and W2 down from 8, 0.3 m each a step: separation 8 - 0.6 t; 1.4 m after step 11,
   // 0.8 m after step 12: a collision.
-  Environment env;
+  Environment env(distance_terms_only());
   env.reset(make_job({{0, 4.0}}));
   StepResult last;
   for (int i = 0; i < 11; ++i) last = env.step(Actions{0, 1, -1, 0, 0});
@@ -305,7 +312,7 @@ TEST(Environment, TeamRewardOfTheFirstStep) {
   // welder is W1, 2 m from it (W2 is 6 m): Phi_W1 = -0.5 * 2 / 8 = -0.125 before and after, so its
   // shaping is 0.995 * -0.125 + 0.125 = 0.000625: standing still is neither paid nor charged beyond
   // that, which the terminal potential takes back. Team: 0.000625 - 0.1 (step) - 0.01 (plate).
-  Environment env;
+  Environment env(distance_terms_only());
   env.reset(make_job({{0, 2.0}}));
   EXPECT_NEAR(env.potential()[kW1], -0.125, 1e-12);
   const StepResult r = env.step(Actions{});
@@ -321,7 +328,7 @@ TEST(Environment, ShapedRewardsWhileCarrying) {
   // 0.026125. W1 (the left plate's server) moved up 0.3 a step, from 3.0 to 3.3, away from it:
   // Phi_W1 from -0.5 * 1.0 / 8 to -0.5 * 1.3 / 8: 0.995 * -0.08125 + 0.0625 = -0.01834375. The right
   // plate's server is W4 (3 m from it; W3 is 5 m): it stays, 0.995 * -0.1875 + 0.1875 = 0.0009375.
-  Environment env;
+  Environment env(distance_terms_only());
   env.reset(make_job({{0, 2.0}, {1, 5.0}}));
   StepResult r;
   for (int i = 0; i < 10; ++i) r = env.step(Actions{0, 1, 0, 0, 0});
@@ -339,7 +346,7 @@ TEST(Environment, OnlyTheServingWelderIsPulledAndMatesAreNotPushed) {
   // The plate at 2.0 is W1's (2 m; W2 is 6 m away). W2 coming down towards W1 earns nothing either
   // way: there is no separation term (the shield keeps d_safe), and pulling both mates to one plate
   // would pull them into each other.
-  Environment env;
+  Environment env(distance_terms_only());
   env.reset(make_job({{0, 2.0}}));
   StepResult r;
   for (int i = 0; i < 5; ++i) r = env.step(Actions{0, 0, -1, 0, 0});
@@ -350,7 +357,7 @@ TEST(Environment, OnlyTheServingWelderIsPulledAndMatesAreNotPushed) {
 }
 
 TEST(Environment, TheArrivalWeightPaysForClosingTheTolerance) {
-  // reward.arrival_weight 1: W1, 0.2 m below its plate at 2.0, has Phi = -0.5 * 0.2 / 8 - 1; half a
+  // reward.arrival_weight 1 (the default): W1, 0.2 m below its plate at 2.0, has Phi = -0.5 * 0.2 / 8 - 1; half a
   // step (0.15 m) takes it within the 0.1 m tolerance, Phi = -0.5 * 0.05 / 8, and pays about 1 at once,
   // where the distance alone pays 0.009. G grips meanwhile (no target, Phi_G = 0, no arrival term).
   CellParams p;

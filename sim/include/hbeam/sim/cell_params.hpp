@@ -26,7 +26,7 @@ struct RewardParams {
   double welder_distance_weight = 0.5;     ///< Phi_W = -w |y_W - its beam's next plate| / L, its server.
   /// Phi_G and Phi_W also lose this while that agent is outside the arrival tolerance of its target,
   /// so that closing the last tolerance pays in one step rather than in 0.1 m of distance.
-  double arrival_weight = 0.0;
+  double arrival_weight = 1.0;
   double cooperation_bonus = 0.05;         ///< Welder: bonus per step spent riveting/welding.
   double step_penalty = 0.1;               ///< Team: subtracted every step.
   double unfinished_plate_penalty = 0.01;  ///< Team: subtracted per unfinished plate every step.
