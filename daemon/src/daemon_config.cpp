@@ -533,16 +533,15 @@ std::string default_web_root() {
 }
 
 std::string load_or_create_token(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
-  if (fd >= 0) {
+  const detail::UniqueFd fd(::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600));
+  if (fd.get() >= 0) {
     std::random_device rd;
     std::string token;
     constexpr char kHex[] = "0123456789abcdef";
     for (int i = 0; i < 32; ++i) token.push_back(kHex[rd() % 16]);
     const std::string line = token + "\n";
-    const ssize_t n = ::write(fd, line.data(), line.size());
-    ::close(fd);
-    if (n != static_cast<ssize_t>(line.size())) throw ConfigError("token_file: cannot write '" + path + "'");
+    if (::write(fd.get(), line.data(), line.size()) != static_cast<ssize_t>(line.size()))
+      throw ConfigError("token_file: cannot write '" + path + "'");
     return token;
   }
   if (errno != EEXIST)

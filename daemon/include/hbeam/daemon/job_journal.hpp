@@ -12,8 +12,8 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
-#include <utility>
 #include <system_error>
+#include <utility>
 
 #include "hbeam/daemon/active_job.hpp"
 #include "hbeam/daemon/production_record.hpp"
